@@ -1,0 +1,35 @@
+"""ardrone_autoland: precision landing of a Parrot AR.Drone 2.0 on an ArUco marker.
+
+The public names are imported lazily so that ``import ardrone_autoland`` stays cheap and
+pulls in OpenCV or PyAV only when you use something that needs them.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+__version__ = "0.1.0"
+
+# public name -> defining module
+_EXPORTS: dict[str, str] = {
+    "ArdroneError": "ardrone_autoland.errors",
+    "ProtocolError": "ardrone_autoland.errors",
+    "NavdataError": "ardrone_autoland.errors",
+    "PaveError": "ardrone_autoland.errors",
+    "AtCommandError": "ardrone_autoland.errors",
+    "LinkLostError": "ardrone_autoland.errors",
+    "MissionAborted": "ardrone_autoland.errors",
+    "CameraModel": "ardrone_autoland.vision.camera",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    module_name = _EXPORTS.get(name)
+    if module_name is None:
+        raise AttributeError(f"module 'ardrone_autoland' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module_name), name)
+    globals()[name] = value
+    return value

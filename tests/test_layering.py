@@ -1,0 +1,80 @@
+"""Imports point downward only (DESIGN.md): checked on the source with ``ast``."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "src" / "ardrone_autoland"
+
+# layer -> modules it must never import (prefix match)
+FORBIDDEN: dict[str, tuple[str, ...]] = {
+    "protocol": (
+        "asyncio", "socket", "time", "numpy", "cv2", "av", "structlog", "click",
+        "ardrone_autoland.transport", "ardrone_autoland.drone", "ardrone_autoland.mission",
+        "ardrone_autoland.cli", "ardrone_autoland.sim", "ardrone_autoland.vision",
+    ),
+    "vision": ("asyncio", "socket", "time", "ardrone_autoland.cli", "ardrone_autoland.transport",
+               "ardrone_autoland.drone", "ardrone_autoland.mission", "ardrone_autoland.sim"),
+    "estimation": ("asyncio", "socket", "time", "cv2", "av", "ardrone_autoland.cli",
+                   "ardrone_autoland.transport", "ardrone_autoland.drone",
+                   "ardrone_autoland.mission", "ardrone_autoland.sim"),
+    "control": ("asyncio", "socket", "time", "cv2", "av", "ardrone_autoland.cli",
+                "ardrone_autoland.transport", "ardrone_autoland.drone",
+                "ardrone_autoland.mission", "ardrone_autoland.sim"),
+    "sim": ("ardrone_autoland.transport", "ardrone_autoland.drone", "ardrone_autoland.mission",
+            "ardrone_autoland.cli"),
+    "errors.py": ("ardrone_autoland", "numpy", "asyncio"),
+    "geometry.py": ("asyncio", "socket", "time", "cv2", "ardrone_autoland.cli"),
+}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+def _files(layer: str) -> list[Path]:
+    target = PKG / layer
+    return [target] if target.is_file() else sorted(target.rglob("*.py"))
+
+
+@pytest.mark.parametrize("layer", sorted(FORBIDDEN))
+def test_layer_imports_point_downward(layer: str) -> None:
+    files = _files(layer)
+    assert files, f"layer {layer} has no source files"
+    bad = [
+        f"{f.relative_to(PKG)} imports {name}"
+        for f in files
+        for name in sorted(_imports(f))
+        if any(name == p or name.startswith(p + ".") for p in FORBIDDEN[layer])
+    ]
+    assert not bad, "\n".join(bad)
+
+
+def test_only_clock_module_reads_the_clock() -> None:
+    offenders = []
+    for f in sorted(PKG.rglob("*.py")):
+        if f.name == "clock.py":
+            continue
+        text = f.read_text()
+        if "time.monotonic(" in text or "time.time(" in text or "time.perf_counter(" in text:
+            offenders.append(str(f.relative_to(PKG)))
+    assert not offenders, offenders
+
+
+def test_only_cli_configures_structlog() -> None:
+    offenders = [
+        str(f.relative_to(PKG))
+        for f in sorted(PKG.rglob("*.py"))
+        if "structlog.configure(" in f.read_text() and "cli" not in f.relative_to(PKG).parts
+    ]
+    assert not offenders, offenders
