@@ -1,0 +1,18 @@
+"""Shared test fixtures: where the real captures live."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+# The team's shared fixtures sit beside the checkout (../shared/fixtures), in CI too.
+SHARED_FIXTURES = ROOT.parent / "shared" / "fixtures"
+
+
+@pytest.fixture(scope="session")
+def fixtures_dir() -> Path:
+    if not SHARED_FIXTURES.is_dir():
+        pytest.fail(f"real fixtures not found at {SHARED_FIXTURES}")
+    return SHARED_FIXTURES
