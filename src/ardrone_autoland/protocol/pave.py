@@ -1,0 +1,485 @@
+"""PaVE (Parrot Video Encapsulation): the framing of the H.264 stream on TCP 5555.
+
+Sans-IO: `PaveFramer.feed(bytes) -> list[PaveFrame]` and `build_pave(...) -> bytes`; no
+sockets, no clocks. Stdlib and `ardrone_autoland.errors` only.
+
+Every frame on the video socket is a little-endian header followed by `payload_size` bytes
+of H.264 (one access unit per frame on the 2.0). The first 64 bytes of the header have the
+layout of `parrot_video_encapsulation_t` in Parrot's `video_encapsulation.h`
+(ARDroneLib/Soft/Common), and the field names here follow it, Parrot's spellings
+(`total_chuncks`, `chunck_index`) included, so they can be matched against the SDK:
+
+    off size field                      off size field
+     0   4  signature "PaVE"             30   1  frame_type (FrameType)
+     4   1  version                      31   1  control
+     5   1  video_codec (4 = H.264)      32   4  stream_byte_position_lw
+     6   2  header_size                  36   4  stream_byte_position_uw
+     8   4  payload_size                 40   2  stream_id
+    12   2  encoded_stream_width         42   1  total_slices
+    14   2  encoded_stream_height        43   1  slice_index
+    16   2  display_width                44   1  header1_size (SPS bytes, start code incl.)
+    18   2  display_height               45   1  header2_size (PPS bytes, start code incl.)
+    20   4  frame_number                 46   2  reserved2
+    24   4  timestamp (ms)               48   4  advertised_size
+    28   1  total_chuncks                52  12  reserved3
+    29   1  chunck_index
+
+Headers longer than 64 bytes exist (68 bytes from the 2.0 firmware, 76 bytes in version 3
+streams); their extra bytes are undocumented, so they are kept raw in `header_extra` and the
+framer always trusts `header_size` to find the payload. Two names are shortened to match
+the module contracts: `encoded_width` / `encoded_height`, and the timestamp is
+`timestamp_ms` (its wire unit).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+from ardrone_autoland.errors import PaveError
+
+__all__ = [
+    "CODEC_H264",
+    "MAX_HEADER_SIZE",
+    "MAX_PAYLOAD_SIZE",
+    "MIN_HEADER_SIZE",
+    "SIGNATURE",
+    "FrameType",
+    "PaveFrame",
+    "PaveFramer",
+    "build_pave",
+    "h264_parameter_set_sizes",
+    "parse_pave",
+    "pave_bytes",
+]
+
+SIGNATURE = b"PaVE"
+MIN_HEADER_SIZE = 64
+# header_size is a uint16, but real headers are 64, 68 or 76 bytes; anything far larger is a
+# corrupted field, and accepting it would make the framer swallow the following frames.
+MAX_HEADER_SIZE = 256
+# A 640x368 H.264 frame is tens of kB and a 720p IDR a few hundred; 4 MiB means the field is
+# corrupt, and honouring it would buffer megabytes of good frames into one bad one.
+MAX_PAYLOAD_SIZE = 4 * 1024 * 1024
+
+CODEC_H264 = 4  # CODEC_MPEG4_AVC in parrot_video_encapsulation_codecs_t
+
+_FIXED = struct.Struct("<4sBBHIHHHHIIBBBBIIHBBBB2sI12s")
+assert _FIXED.size == MIN_HEADER_SIZE
+
+
+class FrameType(IntEnum):
+    """parrot_video_encapsulation_frametypes_t."""
+
+    UNKNOWN = 0
+    IDR = 1  # SPS + PPS followed by an IDR picture: where decoding can start
+    I = 2  # noqa: E741 (Parrot's name)
+    P = 3
+    HEADERS = 4
+
+
+_FRAME_TYPES = tuple(FrameType)
+
+
+@dataclass(frozen=True, slots=True)
+class PaveFrame:
+    """One PaVE frame: the header fields and the H.264 payload."""
+
+    version: int
+    video_codec: int
+    header_size: int
+    payload_size: int
+    encoded_width: int
+    encoded_height: int
+    display_width: int
+    display_height: int
+    frame_number: int
+    timestamp_ms: int
+    total_chuncks: int
+    chunck_index: int
+    frame_type: FrameType
+    control: int
+    stream_byte_position_lw: int
+    stream_byte_position_uw: int
+    stream_id: int
+    total_slices: int
+    slice_index: int
+    header1_size: int
+    header2_size: int
+    reserved2: bytes
+    advertised_size: int
+    reserved3: bytes
+    header_extra: bytes  # bytes header_size - 64 .. header_size, undocumented, kept raw
+    payload: bytes
+
+    @property
+    def is_idr(self) -> bool:
+        return self.frame_type is FrameType.IDR
+
+    @property
+    def stream_byte_position(self) -> int:
+        return (self.stream_byte_position_uw << 32) | self.stream_byte_position_lw
+
+    def __repr__(self) -> str:
+        # The payload is tens of kB: a dataclass repr of it floods logs and test output.
+        return (
+            f"PaveFrame(frame_number={self.frame_number}, timestamp_ms={self.timestamp_ms}, "
+            f"frame_type={self.frame_type.name}, header_size={self.header_size}, "
+            f"payload_size={self.payload_size}, "
+            f"encoded={self.encoded_width}x{self.encoded_height}, "
+            f"display={self.display_width}x{self.display_height})"
+        )
+
+
+def _check_header(fields: tuple[Any, ...]) -> str | None:
+    """Why these unpacked fixed-header fields cannot be a real header, or None."""
+    header_size: int = fields[3]
+    payload_size: int = fields[4]
+    frame_type: int = fields[13]
+    if fields[0] != SIGNATURE:
+        return "bad signature"
+    if not MIN_HEADER_SIZE <= header_size <= MAX_HEADER_SIZE:
+        return f"header_size {header_size} outside {MIN_HEADER_SIZE}..{MAX_HEADER_SIZE}"
+    if payload_size > MAX_PAYLOAD_SIZE:
+        return f"payload_size {payload_size} above {MAX_PAYLOAD_SIZE}"
+    if frame_type >= len(_FRAME_TYPES):
+        # Only five values exist; anything else is a corrupted header, and rejecting it makes
+        # a false "PaVE" inside garbage much less likely to be taken for a frame.
+        return f"frame_type {frame_type} unknown"
+    return None
+
+
+def _make_frame(fields: tuple[Any, ...], header_extra: bytes, payload: bytes) -> PaveFrame:
+    (
+        _sig,
+        version,
+        video_codec,
+        header_size,
+        payload_size,
+        encoded_width,
+        encoded_height,
+        display_width,
+        display_height,
+        frame_number,
+        timestamp_ms,
+        total_chuncks,
+        chunck_index,
+        frame_type,
+        control,
+        pos_lw,
+        pos_uw,
+        stream_id,
+        total_slices,
+        slice_index,
+        header1_size,
+        header2_size,
+        reserved2,
+        advertised_size,
+        reserved3,
+    ) = fields
+    return PaveFrame(
+        version=version,
+        video_codec=video_codec,
+        header_size=header_size,
+        payload_size=payload_size,
+        encoded_width=encoded_width,
+        encoded_height=encoded_height,
+        display_width=display_width,
+        display_height=display_height,
+        frame_number=frame_number,
+        timestamp_ms=timestamp_ms,
+        total_chuncks=total_chuncks,
+        chunck_index=chunck_index,
+        frame_type=_FRAME_TYPES[frame_type],
+        control=control,
+        stream_byte_position_lw=pos_lw,
+        stream_byte_position_uw=pos_uw,
+        stream_id=stream_id,
+        total_slices=total_slices,
+        slice_index=slice_index,
+        header1_size=header1_size,
+        header2_size=header2_size,
+        reserved2=reserved2,
+        advertised_size=advertised_size,
+        reserved3=reserved3,
+        header_extra=header_extra,
+        payload=payload,
+    )
+
+
+def parse_pave(data: bytes) -> PaveFrame:
+    """Parse exactly one complete PaVE frame (header + payload, nothing after it).
+
+    Raises `PaveError` naming what is wrong. For a byte stream use `PaveFramer`.
+    """
+    if len(data) < MIN_HEADER_SIZE:
+        raise PaveError(f"PaVE frame too short: {len(data)} bytes, header needs 64")
+    fields = _FIXED.unpack_from(data)
+    problem = _check_header(fields)
+    if problem is not None:
+        raise PaveError(f"invalid PaVE header: {problem}")
+    header_size: int = fields[3]
+    payload_size: int = fields[4]
+    total = header_size + payload_size
+    if len(data) != total:
+        raise PaveError(
+            f"PaVE frame is {len(data)} bytes, header says {header_size} + {payload_size}"
+        )
+    return _make_frame(fields, bytes(data[MIN_HEADER_SIZE:header_size]), bytes(data[header_size:]))
+
+
+def h264_parameter_set_sizes(payload: bytes) -> tuple[int, int]:
+    """Sizes of a leading SPS and PPS NAL unit, start codes included, as the firmware fills
+    header1_size / header2_size; (0, 0) when the payload does not start with an SPS."""
+    sizes = []
+    pos = 0
+    for nal_type in (7, 8):  # SPS, then PPS
+        if payload.startswith(b"\x00\x00\x00\x01", pos):
+            start_len = 4
+        elif payload.startswith(b"\x00\x00\x01", pos):
+            start_len = 3
+        else:
+            break
+        if len(payload) <= pos + start_len or payload[pos + start_len] & 0x1F != nal_type:
+            break
+        nxt = payload.find(b"\x00\x00\x01", pos + start_len + 1)
+        if nxt < 0:
+            break
+        if payload[nxt - 1] == 0:  # 4-byte start code of the next NAL unit
+            nxt -= 1
+        sizes.append(nxt - pos)
+        pos = nxt
+    if len(sizes) != 2:
+        return (0, 0)
+    return (sizes[0], sizes[1])
+
+
+def build_pave(
+    payload: bytes,
+    *,
+    frame_number: int,
+    timestamp_ms: int,
+    frame_type: FrameType | int,
+    encoded_width: int = 640,
+    encoded_height: int = 368,
+    display_width: int = 640,
+    display_height: int = 360,
+    header_size: int = 68,
+    version: int = 2,
+    video_codec: int = CODEC_H264,
+    stream_id: int = 1,
+    total_chuncks: int = 1,
+    chunck_index: int = 0,
+    control: int = 0,
+    stream_byte_position: int = 0,
+    total_slices: int = 1,
+    slice_index: int = 0,
+    header1_size: int | None = None,
+    header2_size: int | None = None,
+    reserved2: bytes = b"\x00\x00",
+    advertised_size: int | None = None,
+    reserved3: bytes = bytes(12),
+    header_extra: bytes | None = None,
+) -> bytes:
+    """One PaVE frame as the AR.Drone 2.0 firmware writes it (68-byte header by default).
+
+    `header1_size` / `header2_size` default to the SPS / PPS sizes found at the start of an
+    IDR payload (0 otherwise), `advertised_size` to the payload size, `header_extra` to
+    zeros filling the header past 64 bytes. Raises `PaveError` for values that do not fit
+    their wire fields, so the fake drone cannot send a stream the framer would reject.
+    """
+    ftype = int(frame_type)
+    if not MIN_HEADER_SIZE <= header_size <= MAX_HEADER_SIZE:
+        raise PaveError(f"header_size {header_size} outside {MIN_HEADER_SIZE}..{MAX_HEADER_SIZE}")
+    if len(payload) > MAX_PAYLOAD_SIZE:
+        raise PaveError(f"payload of {len(payload)} bytes above {MAX_PAYLOAD_SIZE}")
+    if not 0 <= ftype < len(_FRAME_TYPES):
+        raise PaveError(f"frame_type {ftype} unknown")
+    if not 0 <= stream_byte_position < 1 << 64:
+        raise PaveError(f"stream_byte_position {stream_byte_position} does not fit 64 bits")
+    extra_len = header_size - MIN_HEADER_SIZE
+    if header_extra is None:
+        header_extra = bytes(extra_len)
+    if len(header_extra) != extra_len:
+        raise PaveError(f"header_extra is {len(header_extra)} bytes, header_size needs {extra_len}")
+    if len(reserved2) != 2 or len(reserved3) != 12:
+        raise PaveError("reserved2 must be 2 bytes and reserved3 12 bytes")
+    if header1_size is None or header2_size is None:
+        sps, pps = h264_parameter_set_sizes(payload) if ftype == FrameType.IDR else (0, 0)
+        header1_size = sps if header1_size is None else header1_size
+        header2_size = pps if header2_size is None else header2_size
+    try:
+        header = _FIXED.pack(
+            SIGNATURE,
+            version,
+            video_codec,
+            header_size,
+            len(payload),
+            encoded_width,
+            encoded_height,
+            display_width,
+            display_height,
+            frame_number,
+            timestamp_ms,
+            total_chuncks,
+            chunck_index,
+            ftype,
+            control,
+            stream_byte_position & 0xFFFFFFFF,
+            stream_byte_position >> 32,
+            stream_id,
+            total_slices,
+            slice_index,
+            header1_size,
+            header2_size,
+            reserved2,
+            len(payload) if advertised_size is None else advertised_size,
+            reserved3,
+        )
+    except struct.error as exc:
+        raise PaveError(f"PaVE field out of range: {exc}") from exc
+    return b"".join((header, header_extra, payload))
+
+
+def pave_bytes(frame: PaveFrame) -> bytes:
+    """The exact wire bytes of a parsed frame (`parse_pave(pave_bytes(f)) == f`)."""
+    if frame.payload_size != len(frame.payload):
+        raise PaveError(
+            f"payload_size {frame.payload_size} but payload has {len(frame.payload)} bytes"
+        )
+    return build_pave(
+        frame.payload,
+        frame_number=frame.frame_number,
+        timestamp_ms=frame.timestamp_ms,
+        frame_type=frame.frame_type,
+        encoded_width=frame.encoded_width,
+        encoded_height=frame.encoded_height,
+        display_width=frame.display_width,
+        display_height=frame.display_height,
+        header_size=frame.header_size,
+        version=frame.version,
+        video_codec=frame.video_codec,
+        stream_id=frame.stream_id,
+        total_chuncks=frame.total_chuncks,
+        chunck_index=frame.chunck_index,
+        control=frame.control,
+        stream_byte_position=frame.stream_byte_position,
+        total_slices=frame.total_slices,
+        slice_index=frame.slice_index,
+        header1_size=frame.header1_size,
+        header2_size=frame.header2_size,
+        reserved2=frame.reserved2,
+        advertised_size=frame.advertised_size,
+        reserved3=frame.reserved3,
+        header_extra=frame.header_extra,
+    )
+
+
+class PaveFramer:
+    """Incremental PaVE framer with resynchronisation.
+
+    `feed(data)` returns the frames completed by `data`. The output depends only on the
+    bytes fed, never on how they were chunked. Garbage, a stream joined mid-frame, or a
+    corrupted header (bad sizes or frame type) makes the framer scan forward to the next
+    b"PaVE" and go on; `resyncs` counts those losses of sync and `skipped_bytes` the bytes
+    thrown away. A truncated frame at the end of the stream simply waits: `pending_bytes`
+    tells how much is held. Memory is bounded by one header plus `max_payload_size`.
+    """
+
+    __slots__ = (
+        "_buf",
+        "_fields",
+        "_max_payload_size",
+        "_need",
+        "_synced",
+        "frames",
+        "resyncs",
+        "skipped_bytes",
+    )
+
+    def __init__(self, *, max_payload_size: int = MAX_PAYLOAD_SIZE) -> None:
+        self._max_payload_size = max_payload_size
+        self._buf = bytearray()
+        self._fields: tuple[Any, ...] | None = None  # header being completed, validated
+        self._need = 0  # header_size + payload_size of that header
+        self._synced = True  # False while scanning, so one loss of sync counts once
+        self.frames = 0
+        self.resyncs = 0
+        self.skipped_bytes = 0
+
+    @property
+    def pending_bytes(self) -> int:
+        """Bytes held for a frame not yet complete (or a possible signature start)."""
+        return len(self._buf)
+
+    def reset(self) -> None:
+        """Forget buffered bytes (after a reconnect); the counters are kept."""
+        self._buf.clear()
+        self._fields = None
+        self._need = 0
+        self._synced = True
+
+    def _skip(self, n: int) -> None:
+        if self._synced:
+            self.resyncs += 1
+            self._synced = False
+        self.skipped_bytes += n
+
+    def feed(self, data: bytes) -> list[PaveFrame]:
+        buf = self._buf
+        buf += data
+        out: list[PaveFrame] = []
+        pos = 0  # bytes of buf consumed in this call; deleted once at the end
+        end = len(buf)
+        try:
+            while True:
+                fields = self._fields
+                if fields is None:
+                    if end - pos < 4:
+                        break
+                    if buf[pos : pos + 4] != SIGNATURE:
+                        found = buf.find(SIGNATURE, pos + 1)
+                        if found < 0:
+                            # Keep 3 bytes: they may be the start of a signature split by
+                            # the chunking.
+                            keep_from = max(pos, end - 3)
+                            self._skip(keep_from - pos)
+                            pos = keep_from
+                            break
+                        self._skip(found - pos)
+                        pos = found
+                    if end - pos < MIN_HEADER_SIZE:
+                        break
+                    fields = _FIXED.unpack_from(buf, pos)
+                    problem = _check_header(fields)
+                    payload_size: int = fields[4]
+                    if problem is None and payload_size > self._max_payload_size:
+                        problem = f"payload_size {payload_size} above {self._max_payload_size}"
+                    if problem is not None:
+                        # Step past this "PaVE" and scan for the next one.
+                        self._skip(1)
+                        pos += 1
+                        continue
+                    self._fields = fields
+                    self._need = fields[3] + payload_size
+                if end - pos < self._need:
+                    break
+                header_size: int = fields[3]
+                frame_end = pos + self._need
+                out.append(
+                    _make_frame(
+                        fields,
+                        bytes(buf[pos + MIN_HEADER_SIZE : pos + header_size]),
+                        bytes(buf[pos + header_size : frame_end]),
+                    )
+                )
+                self.frames += 1
+                self._synced = True
+                self._fields = None
+                pos = frame_end
+        finally:
+            if pos:
+                del buf[:pos]
+        return out
