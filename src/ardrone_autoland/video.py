@@ -79,11 +79,18 @@ class H264Decoder:
                 self.skipped += 1
                 return []
             self._synced = True
+        if not frame.payload:
+            # An empty packet would tell libavcodec the stream ended (drain mode), after
+            # which it refuses all data; PaVE advertisement frames carry no payload.
+            self.skipped += 1
+            return []
         try:
             pictures = self._codec.decode(av.Packet(frame.payload))
         except (av.FFmpegError, ValueError) as exc:
             self.errors += 1
-            self._synced = False
+            # A fresh context costs well under a millisecond and cannot be left wedged in a
+            # state the error put it in; the next IDR carries SPS and PPS again anyway.
+            self.reset()
             log.warning(
                 "video_decode_error",
                 frame_number=frame.frame_number,
