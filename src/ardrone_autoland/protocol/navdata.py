@@ -1,0 +1,1111 @@
+"""Navdata (UDP 5554): ``parse_navdata`` / ``build_navdata``, state flags, option layouts.
+
+A navdata datagram is a 16-byte header (magic ``0x55667788``, the 32 drone state bits,
+sequence number, vision flag), then option blocks ``<tag u16><size u16><payload>`` where
+``size`` counts the 4-byte prefix, and last a checksum block (tag ``0xFFFF``, size 8)
+holding the 32-bit sum of every byte before it. Everything is little-endian and packed
+(no padding), as in the Parrot SDK's ``navdata_common.h``.
+
+Every option id 0..27 has a typed value whose fields follow the SDK structure in order,
+with the SDK names in snake_case (arrays become tuples, ``bool_t`` stays an int so odd
+values survive a round trip). The layouts are the ones firmware 2.4.8 sends, checked
+byte for byte against a real capture: some SDK headers list extra trailing fields
+(``pwm`` motor status, magneto background errors, wind ``state_x7/8``) that this
+firmware does not send. A block whose size does not match its layout, an unknown id,
+or a value that cannot be typed without loss is kept as :class:`RawOption`, so
+``build_navdata(parse_navdata(b)) == b`` for any packet that parses.
+
+Only :class:`Demo` and :class:`Time`, the blocks the rest of the package consumes,
+are converted to SI units (wire units exist only inside this module). The other blocks
+keep the SDK's own units (raw sensor LSB, mg, deg/s, millidegrees, mm): they are for
+logging and diagnostics, see ``navdata_common.h`` for each field.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from enum import IntEnum, IntFlag
+from types import MappingProxyType
+from typing import Any, ClassVar, TypeVar
+
+from ardrone_autoland.errors import NavdataError
+
+__all__ = [
+    "BOOTSTRAP_SIZE",
+    "CHECKSUM_TAG",
+    "NAVDATA_MAGIC",
+    "NAVDATA_WAKEUP",
+    "OPTION_TYPES",
+    "AdcDataFrame",
+    "Altitude",
+    "CtrlState",
+    "Demo",
+    "DroneState",
+    "EulerAngles",
+    "Games",
+    "Gps",
+    "GyrosOffsets",
+    "HdvideoStream",
+    "KalmanPressure",
+    "Magneto",
+    "Navdata",
+    "NavdataOption",
+    "PhysMeasures",
+    "PressureRaw",
+    "Pwm",
+    "RawMeasures",
+    "RawOption",
+    "RcReferences",
+    "References",
+    "Time",
+    "TrackersSend",
+    "Trims",
+    "VideoStream",
+    "Vision",
+    "VisionDetect",
+    "VisionOf",
+    "VisionPerf",
+    "VisionRaw",
+    "Watchdog",
+    "Wifi",
+    "WindSpeed",
+    "build_navdata",
+    "checksum",
+    "parse_navdata",
+]
+
+NAVDATA_MAGIC = 0x55667788
+CHECKSUM_TAG = 0xFFFF
+# Header (16) + checksum block (8): what the drone sends in bootstrap mode.
+BOOTSTRAP_SIZE = 24
+# Sent by the client to UDP 5554 to make the drone start streaming navdata to it.
+NAVDATA_WAKEUP = b"\x01\x00\x00\x00"
+
+_HEADER = struct.Struct("<IIII")
+_PREFIX = struct.Struct("<HH")
+_CHECKSUM_BLOCK = struct.Struct("<HHI")
+_U32 = 0xFFFFFFFF
+
+
+class DroneState(IntFlag):
+    """The 32 drone state bits (SDK ``def_ardrone_state_mask_t`` in ``config.h``)."""
+
+    FLYING = 1 << 0  # ARDRONE_FLY_MASK
+    VIDEO_ENABLED = 1 << 1
+    VISION_ENABLED = 1 << 2
+    ANGULAR_SPEED_CONTROL = 1 << 3  # ARDRONE_CONTROL_MASK: 0 euler angles, 1 angular speed
+    ALTITUDE_CONTROL = 1 << 4
+    USER_FEEDBACK_START = 1 << 5
+    COMMAND_ACK = 1 << 6  # ARDRONE_COMMAND_MASK: config/control command acknowledged
+    CAMERA_READY = 1 << 7  # ARDRONE_CAMERA_MASK
+    TRAVELLING = 1 << 8
+    USB_READY = 1 << 9
+    NAVDATA_DEMO = 1 << 10
+    NAVDATA_BOOTSTRAP = 1 << 11
+    MOTORS_PROBLEM = 1 << 12
+    COM_LOST = 1 << 13
+    SOFTWARE_FAULT = 1 << 14
+    BATTERY_LOW = 1 << 15  # ARDRONE_VBAT_LOW
+    USER_EMERGENCY_LANDING = 1 << 16  # ARDRONE_USER_EL
+    TIMER_ELAPSED = 1 << 17
+    MAGNETO_NEEDS_CALIB = 1 << 18
+    ANGLES_OUT_OF_RANGE = 1 << 19
+    TOO_MUCH_WIND = 1 << 20  # ARDRONE_WIND_MASK
+    ULTRASOUND_DEAF = 1 << 21  # ARDRONE_ULTRASOUND_MASK
+    CUTOUT_DETECTED = 1 << 22
+    PIC_VERSION_OK = 1 << 23
+    ATCODEC_THREAD_ON = 1 << 24
+    NAVDATA_THREAD_ON = 1 << 25
+    VIDEO_THREAD_ON = 1 << 26
+    ACQ_THREAD_ON = 1 << 27
+    CTRL_WATCHDOG = 1 << 28
+    ADC_WATCHDOG = 1 << 29
+    COM_WATCHDOG = 1 << 30
+    EMERGENCY = 1 << 31
+
+
+class CtrlState(IntEnum):
+    """Major control state: the high 16 bits of the demo ``ctrl_state`` (SDK CTRL_STATES)."""
+
+    DEFAULT = 0
+    INIT = 1
+    LANDED = 2
+    FLYING = 3
+    HOVERING = 4
+    TEST = 5
+    TRANS_TAKEOFF = 6
+    TRANS_GOTOFIX = 7
+    TRANS_LANDING = 8
+    TRANS_LOOPING = 9
+
+
+class NavdataOption:
+    """Base of every option value; ``TAG`` is the block id on the wire."""
+
+    __slots__ = ()
+    TAG: ClassVar[int]
+
+
+@dataclass(frozen=True, slots=True)
+class RawOption(NavdataOption):
+    """A block kept as bytes: unknown id, unexpected size, or not typeable losslessly."""
+
+    tag: int
+    data: bytes
+
+
+Vec3 = tuple[float, float, float]
+Mat33 = tuple[float, float, float, float, float, float, float, float, float]
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+_ZERO33: Mat33 = (0.0,) * 9
+
+
+@dataclass(frozen=True, slots=True)
+class Demo(NavdataOption):
+    """Option 0, ``navdata_demo_t``: the 15 Hz summary, converted to SI units.
+
+    Angles are the SDK's theta (pitch), phi (roll), psi (yaw) in radians; velocities are
+    in the body frame as the SDK reports them (x forward, y right). ``ctrl_state`` is a
+    :class:`CtrlState`, or a plain int if a firmware reports a major state we don't know.
+    The deprecated detection/camera fields are kept only so a rebuild is byte-exact.
+    """
+
+    TAG: ClassVar[int] = 0
+
+    ctrl_state: CtrlState | int = CtrlState.LANDED
+    ctrl_minor: int = 0
+    battery_pct: int = 100
+    theta_rad: float = 0.0
+    phi_rad: float = 0.0
+    psi_rad: float = 0.0
+    altitude_m: float = 0.0
+    vx_m_s: float = 0.0
+    vy_m_s: float = 0.0
+    vz_m_s: float = 0.0
+    num_frames: int = 0
+    detection_camera_rot: Mat33 = _ZERO33
+    detection_camera_trans: Vec3 = _ZERO3
+    detection_tag_index: int = 0
+    detection_camera_type: int = 0
+    drone_camera_rot: Mat33 = _ZERO33
+    drone_camera_trans: Vec3 = _ZERO3
+
+
+@dataclass(frozen=True, slots=True)
+class Time(NavdataOption):
+    """Option 1, ``navdata_time_t``: drone time since boot, in seconds."""
+
+    TAG: ClassVar[int] = 1
+
+    time_s: float
+
+
+# -- generic layouts for options 2..27 ----------------------------------------------------
+
+# (field name, struct code, shape): shape () is a scalar, (n,) a tuple, (n, m) a tuple of
+# n tuples of m values. A code like "32s" with shape () is a bytes field.
+_Field = tuple[str, str, tuple[int, ...]]
+
+_T = TypeVar("_T")
+_Opt = TypeVar("_Opt", bound=NavdataOption)
+
+
+@dataclass(frozen=True, slots=True)
+class _Codec:
+    cls: type[NavdataOption]
+    size: int  # payload bytes, without the 4-byte prefix
+    parse: Callable[[bytes], NavdataOption | None]  # None: not typeable, keep raw
+    build: Callable[[Any], bytes]
+
+
+_CODECS: dict[int, _Codec] = {}
+_CODECS_BY_CLASS: dict[type[NavdataOption], _Codec] = {}
+
+
+def _register(codec: _Codec) -> None:
+    _CODECS[codec.cls.TAG] = codec
+    _CODECS_BY_CLASS[codec.cls] = codec
+
+
+def _layout(tag: int, layout: tuple[_Field, ...]) -> Callable[[type[_T]], type[_T]]:
+    """Register a dataclass as option ``tag`` with a packed little-endian ``layout``."""
+
+    def wrap(cls: type[_T]) -> type[_T]:
+        names = tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
+        if names != tuple(name for name, _, _ in layout):
+            raise TypeError(f"{cls.__name__}: fields {names} do not match the layout")
+        fmt = "<" + "".join(
+            code if code.endswith("s") else f"{math.prod(shape)}{code}" for _, code, shape in layout
+        )
+        st = struct.Struct(fmt)
+        counts = [1 if code.endswith("s") else math.prod(shape) for _, code, shape in layout]
+
+        def parse(payload: bytes) -> NavdataOption:
+            flat = st.unpack(payload)
+            kwargs: dict[str, Any] = {}
+            i = 0
+            for (name, _, shape), n in zip(layout, counts, strict=True):
+                chunk = flat[i : i + n]
+                i += n
+                if not shape:
+                    kwargs[name] = chunk[0]
+                elif len(shape) == 1:
+                    kwargs[name] = tuple(chunk)
+                else:
+                    m = shape[1]
+                    kwargs[name] = tuple(tuple(chunk[j * m : (j + 1) * m]) for j in range(shape[0]))
+            return cls(**kwargs)  # type: ignore[return-value]
+
+        def build(option: Any) -> bytes:
+            flat: list[Any] = []
+            for name, _, shape in layout:
+                value = getattr(option, name)
+                if not shape:
+                    flat.append(value)
+                elif len(shape) == 1:
+                    flat.extend(value)
+                else:
+                    for row in value:
+                        flat.extend(row)
+            return st.pack(*flat)
+
+        cls.TAG = tag  # type: ignore[attr-defined]
+        cls.LAYOUT = layout  # type: ignore[attr-defined]
+        _register(_Codec(cls, st.size, parse, build))  # type: ignore[arg-type]
+        return cls
+
+    return wrap
+
+
+def _s(*names: str, code: str = "f") -> tuple[_Field, ...]:
+    return tuple((n, code, ()) for n in names)
+
+
+@_layout(
+    2,
+    (
+        ("raw_accs", "H", (3,)),
+        ("raw_gyros", "h", (3,)),
+        ("raw_gyros_110", "h", (2,)),
+        ("vbat_raw", "I", ()),
+        *_s(
+            "us_debut_echo",
+            "us_fin_echo",
+            "us_association_echo",
+            "us_distance_echo",
+            "us_courbe_temps",
+            "us_courbe_valeur",
+            "us_courbe_ref",
+            "flag_echo_ini",
+            "nb_echo",
+            code="H",
+        ),
+        ("sum_echo", "I", ()),
+        ("alt_temp_raw", "i", ()),
+        ("gradient", "h", ()),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class RawMeasures(NavdataOption):
+    """Option 2, ``navdata_raw_measures_t``: raw IMU, battery (mV) and sonar echo data."""
+
+    raw_accs: tuple[int, int, int]
+    raw_gyros: tuple[int, int, int]
+    raw_gyros_110: tuple[int, int]
+    vbat_raw: int
+    us_debut_echo: int
+    us_fin_echo: int
+    us_association_echo: int
+    us_distance_echo: int
+    us_courbe_temps: int
+    us_courbe_valeur: int
+    us_courbe_ref: int
+    flag_echo_ini: int
+    nb_echo: int
+    sum_echo: int
+    alt_temp_raw: int
+    gradient: int
+
+
+@_layout(
+    3,
+    (
+        ("accs_temp", "f", ()),
+        ("gyro_temp", "H", ()),
+        ("phys_accs", "f", (3,)),
+        ("phys_gyros", "f", (3,)),
+        *_s("alim3v3", "vref_epson", "vref_idg", code="I"),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class PhysMeasures(NavdataOption):
+    """Option 3, ``navdata_phys_measures_t``: calibrated accelerometers and gyros."""
+
+    accs_temp: float
+    gyro_temp: int
+    phys_accs: Vec3
+    phys_gyros: Vec3
+    alim3v3: int
+    vref_epson: int
+    vref_idg: int
+
+
+@_layout(4, (("offset_g", "f", (3,)),))
+@dataclass(frozen=True, slots=True)
+class GyrosOffsets(NavdataOption):
+    """Option 4, ``navdata_gyros_offsets_t``."""
+
+    offset_g: Vec3
+
+
+@_layout(5, _s("theta_a", "phi_a"))
+@dataclass(frozen=True, slots=True)
+class EulerAngles(NavdataOption):
+    """Option 5, ``navdata_euler_angles_t``: accelerometer-only angles (millidegrees)."""
+
+    theta_a: float
+    phi_a: float
+
+
+@_layout(
+    6,
+    (
+        *_s(
+            "ref_theta",
+            "ref_phi",
+            "ref_theta_i",
+            "ref_phi_i",
+            "ref_pitch",
+            "ref_roll",
+            "ref_yaw",
+            "ref_psi",
+            code="i",
+        ),
+        *_s("vx_ref", "vy_ref", "theta_mod", "phi_mod", "k_v_x", "k_v_y"),
+        ("k_mode", "I", ()),
+        *_s("ui_time", "ui_theta", "ui_phi", "ui_psi", "ui_psi_accuracy"),
+        ("ui_seq", "i", ()),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class References(NavdataOption):
+    """Option 6, ``navdata_references_t``: controller references."""
+
+    ref_theta: int
+    ref_phi: int
+    ref_theta_i: int
+    ref_phi_i: int
+    ref_pitch: int
+    ref_roll: int
+    ref_yaw: int
+    ref_psi: int
+    vx_ref: float
+    vy_ref: float
+    theta_mod: float
+    phi_mod: float
+    k_v_x: float
+    k_v_y: float
+    k_mode: int
+    ui_time: float
+    ui_theta: float
+    ui_phi: float
+    ui_psi: float
+    ui_psi_accuracy: float
+    ui_seq: int
+
+
+@_layout(7, _s("angular_rates_trim_r", "euler_angles_trim_theta", "euler_angles_trim_phi"))
+@dataclass(frozen=True, slots=True)
+class Trims(NavdataOption):
+    """Option 7, ``navdata_trims_t``."""
+
+    angular_rates_trim_r: float
+    euler_angles_trim_theta: float
+    euler_angles_trim_phi: float
+
+
+@_layout(8, _s("rc_ref_pitch", "rc_ref_roll", "rc_ref_yaw", "rc_ref_gaz", "rc_ref_ag", code="i"))
+@dataclass(frozen=True, slots=True)
+class RcReferences(NavdataOption):
+    """Option 8, ``navdata_rc_references_t``."""
+
+    rc_ref_pitch: int
+    rc_ref_roll: int
+    rc_ref_yaw: int
+    rc_ref_gaz: int
+    rc_ref_ag: int
+
+
+@_layout(
+    9,
+    (
+        ("motors", "B", (4,)),
+        ("sat_motors", "B", (4,)),
+        *_s("gaz_feed_forward", "gaz_altitude", "altitude_integral", "vz_ref"),
+        *_s("u_pitch", "u_roll", "u_yaw", code="i"),
+        ("yaw_u_i", "f", ()),
+        *_s("u_pitch_planif", "u_roll_planif", "u_yaw_planif", code="i"),
+        ("u_gaz_planif", "f", ()),
+        ("current_motors", "H", (4,)),
+        *_s("altitude_prop", "altitude_der"),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class Pwm(NavdataOption):
+    """Option 9, ``navdata_pwm_t`` (76 bytes: without the later motor status words)."""
+
+    motors: tuple[int, int, int, int]
+    sat_motors: tuple[int, int, int, int]
+    gaz_feed_forward: float
+    gaz_altitude: float
+    altitude_integral: float
+    vz_ref: float
+    u_pitch: int
+    u_roll: int
+    u_yaw: int
+    yaw_u_i: float
+    u_pitch_planif: int
+    u_roll_planif: int
+    u_yaw_planif: int
+    u_gaz_planif: float
+    current_motors: tuple[int, int, int, int]
+    altitude_prop: float
+    altitude_der: float
+
+
+@_layout(
+    10,
+    (
+        ("altitude_vision", "i", ()),
+        ("altitude_vz", "f", ()),
+        ("altitude_ref", "i", ()),
+        ("altitude_raw", "i", ()),
+        *_s("obs_acc_z", "obs_alt"),
+        ("obs_x", "f", (3,)),
+        ("obs_state", "I", ()),
+        ("est_vb", "f", (2,)),
+        ("est_state", "I", ()),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class Altitude(NavdataOption):
+    """Option 10, ``navdata_altitude_t`` (altitudes in mm)."""
+
+    altitude_vision: int
+    altitude_vz: float
+    altitude_ref: int
+    altitude_raw: int
+    obs_acc_z: float
+    obs_alt: float
+    obs_x: Vec3
+    obs_state: int
+    est_vb: tuple[float, float]
+    est_state: int
+
+
+@_layout(11, _s("vision_tx_raw", "vision_ty_raw", "vision_tz_raw"))
+@dataclass(frozen=True, slots=True)
+class VisionRaw(NavdataOption):
+    """Option 11, ``navdata_vision_raw_t``."""
+
+    vision_tx_raw: float
+    vision_ty_raw: float
+    vision_tz_raw: float
+
+
+@_layout(12, (("of_dx", "f", (5,)), ("of_dy", "f", (5,))))
+@dataclass(frozen=True, slots=True)
+class VisionOf(NavdataOption):
+    """Option 12, ``navdata_vision_of_t``: optical flow."""
+
+    of_dx: tuple[float, float, float, float, float]
+    of_dy: tuple[float, float, float, float, float]
+
+
+@_layout(
+    13,
+    (
+        ("vision_state", "I", ()),
+        ("vision_misc", "i", ()),
+        *_s("vision_phi_trim", "vision_phi_ref_prop", "vision_theta_trim", "vision_theta_ref_prop"),
+        ("new_raw_picture", "i", ()),
+        *_s("theta_capture", "phi_capture", "psi_capture"),
+        ("altitude_capture", "i", ()),
+        ("time_capture", "I", ()),
+        ("body_v", "f", (3,)),
+        *_s("delta_phi", "delta_theta", "delta_psi"),
+        *_s("gold_defined", "gold_reset", code="I"),
+        *_s("gold_x", "gold_y"),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class Vision(NavdataOption):
+    """Option 13, ``navdata_vision_t``."""
+
+    vision_state: int
+    vision_misc: int
+    vision_phi_trim: float
+    vision_phi_ref_prop: float
+    vision_theta_trim: float
+    vision_theta_ref_prop: float
+    new_raw_picture: int
+    theta_capture: float
+    phi_capture: float
+    psi_capture: float
+    altitude_capture: int
+    time_capture: int
+    body_v: Vec3
+    delta_phi: float
+    delta_theta: float
+    delta_psi: float
+    gold_defined: int
+    gold_reset: int
+    gold_x: float
+    gold_y: float
+
+
+@_layout(
+    14,
+    (
+        *_s(
+            "time_szo", "time_corners", "time_compute", "time_tracking", "time_trans", "time_update"
+        ),
+        ("time_custom", "f", (20,)),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class VisionPerf(NavdataOption):
+    """Option 14, ``navdata_vision_perf_t``."""
+
+    time_szo: float
+    time_corners: float
+    time_compute: float
+    time_tracking: float
+    time_trans: float
+    time_update: float
+    time_custom: tuple[float, ...]
+
+
+@_layout(15, (("locked", "i", (30,)), ("point", "i", (30, 2))))
+@dataclass(frozen=True, slots=True)
+class TrackersSend(NavdataOption):
+    """Option 15, ``navdata_trackers_send_t``: 6x5 trackers, ``point`` as (x, y) pixels."""
+
+    locked: tuple[int, ...]
+    point: tuple[tuple[int, int], ...]
+
+
+@_layout(
+    16,
+    (
+        ("nb_detected", "I", ()),
+        ("type", "I", (4,)),
+        ("xc", "I", (4,)),
+        ("yc", "I", (4,)),
+        ("width", "I", (4,)),
+        ("height", "I", (4,)),
+        ("dist", "I", (4,)),
+        ("orientation_angle", "f", (4,)),
+        ("rotation", "f", (4, 9)),
+        ("translation", "f", (4, 3)),
+        ("camera_source", "I", (4,)),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class VisionDetect(NavdataOption):
+    """Option 16, ``navdata_vision_detect_t``: the drone's own tag detection (4 results)."""
+
+    nb_detected: int
+    type: tuple[int, int, int, int]
+    xc: tuple[int, int, int, int]
+    yc: tuple[int, int, int, int]
+    width: tuple[int, int, int, int]
+    height: tuple[int, int, int, int]
+    dist: tuple[int, int, int, int]
+    orientation_angle: tuple[float, float, float, float]
+    rotation: tuple[tuple[float, ...], ...]
+    translation: tuple[tuple[float, ...], ...]
+    camera_source: tuple[int, int, int, int]
+
+
+@_layout(17, (("watchdog", "i", ()),))
+@dataclass(frozen=True, slots=True)
+class Watchdog(NavdataOption):
+    """Option 17, ``navdata_watchdog_t``."""
+
+    watchdog: int
+
+
+@_layout(18, (("version", "I", ()), ("data_frame", "32s", ())))
+@dataclass(frozen=True, slots=True)
+class AdcDataFrame(NavdataOption):
+    """Option 18, ``navdata_adc_data_frame_t``."""
+
+    version: int
+    data_frame: bytes
+
+
+@_layout(
+    19,
+    (
+        ("quant", "B", ()),
+        *_s("frame_size", "frame_number", "atcmd_ref_seq", "atcmd_mean_ref_gap", code="I"),
+        ("atcmd_var_ref_gap", "f", ()),
+        *_s("atcmd_ref_quality", "out_bitrate", "desired_bitrate", code="I"),
+        ("data", "i", (5,)),
+        *_s("tcp_queue_level", "fifo_queue_level", code="I"),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class VideoStream(NavdataOption):
+    """Option 19, ``navdata_video_stream_t`` (65 bytes; ``data`` is SDK data1..data5)."""
+
+    quant: int
+    frame_size: int
+    frame_number: int
+    atcmd_ref_seq: int
+    atcmd_mean_ref_gap: int
+    atcmd_var_ref_gap: float
+    atcmd_ref_quality: int
+    out_bitrate: int
+    desired_bitrate: int
+    data: tuple[int, int, int, int, int]
+    tcp_queue_level: int
+    fifo_queue_level: int
+
+
+@_layout(20, _s("double_tap_counter", "finish_line_counter", code="I"))
+@dataclass(frozen=True, slots=True)
+class Games(NavdataOption):
+    """Option 20, ``navdata_games_t``."""
+
+    double_tap_counter: int
+    finish_line_counter: int
+
+
+@_layout(
+    21,
+    (("up", "i", ()), ("ut", "h", ()), *_s("temperature_meas", "pression_meas", code="i")),
+)
+@dataclass(frozen=True, slots=True)
+class PressureRaw(NavdataOption):
+    """Option 21, ``navdata_pressure_raw_t`` (18 bytes, unaligned)."""
+
+    up: int
+    ut: int
+    temperature_meas: int
+    pression_meas: int
+
+
+@_layout(
+    22,
+    (
+        *_s("mx", "my", "mz", code="h"),
+        ("magneto_raw", "f", (3,)),
+        ("magneto_rectified", "f", (3,)),
+        ("magneto_offset", "f", (3,)),
+        *_s("heading_unwrapped", "heading_gyro_unwrapped", "heading_fusion_unwrapped"),
+        # A single char: every field after it sits at an odd offset (packed struct).
+        ("magneto_calibration_ok", "B", ()),
+        ("magneto_state", "I", ()),
+        *_s("magneto_radius", "error_mean", "error_var"),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class Magneto(NavdataOption):
+    """Option 22, ``navdata_magneto_t`` (75 bytes; raw/rectified/offset in mG)."""
+
+    mx: int
+    my: int
+    mz: int
+    magneto_raw: Vec3
+    magneto_rectified: Vec3
+    magneto_offset: Vec3
+    heading_unwrapped: float
+    heading_gyro_unwrapped: float
+    heading_fusion_unwrapped: float
+    magneto_calibration_ok: int
+    magneto_state: int
+    magneto_radius: float
+    error_mean: float
+    error_var: float
+
+
+@_layout(
+    23,
+    (
+        *_s("wind_speed", "wind_angle", "wind_compensation_theta", "wind_compensation_phi"),
+        ("state_x", "f", (6,)),
+        ("magneto_debug", "f", (3,)),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class WindSpeed(NavdataOption):
+    """Option 23, ``navdata_wind_speed_t`` (56 bytes; wind_speed m/s, wind_angle rad)."""
+
+    wind_speed: float
+    wind_angle: float
+    wind_compensation_theta: float
+    wind_compensation_phi: float
+    state_x: tuple[float, float, float, float, float, float]
+    magneto_debug: Vec3
+
+
+@_layout(
+    24,
+    (
+        *_s(
+            "offset_pressure",
+            "est_z",
+            "est_zdot",
+            "est_bias_pwm",
+            "est_biais_pression",
+            "offset_us",
+            "prediction_us",
+            "cov_alt",
+            "cov_pwm",
+            "cov_vitesse",
+        ),
+        ("bool_effet_sol", "I", ()),
+        ("somme_inno", "f", ()),
+        ("flag_rejet_us", "I", ()),
+        *_s("u_multisinus", "gaz_altitude"),
+        *_s("flag_multisinus", "flag_multisinus_debut", code="I"),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class KalmanPressure(NavdataOption):
+    """Option 24, ``navdata_kalman_pressure_t``."""
+
+    offset_pressure: float
+    est_z: float
+    est_zdot: float
+    est_bias_pwm: float
+    est_biais_pression: float
+    offset_us: float
+    prediction_us: float
+    cov_alt: float
+    cov_pwm: float
+    cov_vitesse: float
+    bool_effet_sol: int
+    somme_inno: float
+    flag_rejet_us: int
+    u_multisinus: float
+    gaz_altitude: float
+    flag_multisinus: int
+    flag_multisinus_debut: int
+
+
+@_layout(
+    25,
+    _s(
+        "hdvideo_state",
+        "storage_fifo_nb_packets",
+        "storage_fifo_size",
+        "usbkey_size",
+        "usbkey_freespace",
+        "frame_number",
+        "usbkey_remaining_time",
+        code="I",
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class HdvideoStream(NavdataOption):
+    """Option 25, ``navdata_hdvideo_stream_t``."""
+
+    hdvideo_state: int
+    storage_fifo_nb_packets: int
+    storage_fifo_size: int
+    usbkey_size: int
+    usbkey_freespace: int
+    frame_number: int
+    usbkey_remaining_time: int
+
+
+@_layout(26, (("link_quality", "I", ()),))
+@dataclass(frozen=True, slots=True)
+class Wifi(NavdataOption):
+    """Option 26, ``navdata_wifi_t``."""
+
+    link_quality: int
+
+
+@_layout(
+    27,
+    (
+        *_s("latitude", "longitude", "elevation", "hdop", code="d"),
+        *_s("data_available", "zero_validated", "wpt_validated", code="I"),
+        *_s("lat0", "long0", "lat_fused", "long_fused", code="d"),
+        ("gps_state", "I", ()),
+        *_s("x_traj", "x_ref", "y_traj", "y_ref"),
+        *_s("theta_p", "phi_p", "theta_i", "phi_i", "theta_d", "phi_d"),
+        *_s("vdop", "pdop", code="d"),
+        ("speed", "f", ()),
+        ("last_frame_timestamp", "I", ()),
+        *_s("degree", "degree_magnetic", "ehpe", "ehve", "c_n0"),
+        ("nbsat", "I", ()),
+        ("channels", "B", (12, 2)),
+        *_s("is_gps_plugged", "ephemeris_status", code="I"),
+        *_s("vx_traj", "vy_traj"),
+        ("firmware_status", "I", ()),
+    ),
+)
+@dataclass(frozen=True, slots=True)
+class Gps(NavdataOption):
+    """Option 27 when 216 bytes, ``navdata_gps_t`` (firmware 2.4.8 with the flight recorder).
+
+    ``channels`` holds 12 (satellite id, C/N0) pairs.
+    """
+
+    latitude: float
+    longitude: float
+    elevation: float
+    hdop: float
+    data_available: int
+    zero_validated: int
+    wpt_validated: int
+    lat0: float
+    long0: float
+    lat_fused: float
+    long_fused: float
+    gps_state: int
+    x_traj: float
+    x_ref: float
+    y_traj: float
+    y_ref: float
+    theta_p: float
+    phi_p: float
+    theta_i: float
+    phi_i: float
+    theta_d: float
+    phi_d: float
+    vdop: float
+    pdop: float
+    speed: float
+    last_frame_timestamp: int
+    degree: float
+    degree_magnetic: float
+    ehpe: float
+    ehve: float
+    c_n0: float
+    nbsat: int
+    channels: tuple[tuple[int, int], ...]
+    is_gps_plugged: int
+    ephemeris_status: int
+    vx_traj: float
+    vy_traj: float
+    firmware_status: int
+
+
+# -- demo and time: the two blocks converted to SI units ----------------------------------
+
+_DEMO = struct.Struct("<IIfffifffI9f3fII9f3f")
+_TIME = struct.Struct("<I")
+_TIME_US_BITS = 21
+_TIME_US_MASK = (1 << _TIME_US_BITS) - 1
+
+
+def _parse_demo(payload: bytes) -> NavdataOption:
+    v = _DEMO.unpack(payload)
+    major, minor = v[0] >> 16, v[0] & 0xFFFF
+    ctrl_state: CtrlState | int = CtrlState(major) if major in _CTRL_STATES else major
+    return Demo(
+        ctrl_state=ctrl_state,
+        ctrl_minor=minor,
+        battery_pct=v[1],
+        # theta/phi/psi are float millidegrees, altitude int mm, velocities float mm/s.
+        theta_rad=math.radians(v[2] / 1000.0),
+        phi_rad=math.radians(v[3] / 1000.0),
+        psi_rad=math.radians(v[4] / 1000.0),
+        altitude_m=v[5] / 1000.0,
+        vx_m_s=v[6] / 1000.0,
+        vy_m_s=v[7] / 1000.0,
+        vz_m_s=v[8] / 1000.0,
+        num_frames=v[9],
+        detection_camera_rot=v[10:19],
+        detection_camera_trans=v[19:22],
+        detection_tag_index=v[22],
+        detection_camera_type=v[23],
+        drone_camera_rot=v[24:33],
+        drone_camera_trans=v[33:36],
+    )
+
+
+def _build_demo(d: Demo) -> bytes:
+    # The float32 cast on the wire makes these exact inverses of _parse_demo: the
+    # double-precision error of radians/degrees is far below half a float32 ulp.
+    return _DEMO.pack(
+        (int(d.ctrl_state) << 16) | d.ctrl_minor,
+        d.battery_pct,
+        math.degrees(d.theta_rad) * 1000.0,
+        math.degrees(d.phi_rad) * 1000.0,
+        math.degrees(d.psi_rad) * 1000.0,
+        round(d.altitude_m * 1000.0),
+        d.vx_m_s * 1000.0,
+        d.vy_m_s * 1000.0,
+        d.vz_m_s * 1000.0,
+        d.num_frames,
+        *d.detection_camera_rot,
+        *d.detection_camera_trans,
+        d.detection_tag_index,
+        d.detection_camera_type,
+        *d.drone_camera_rot,
+        *d.drone_camera_trans,
+    )
+
+
+def _parse_time(payload: bytes) -> NavdataOption | None:
+    (raw,) = _TIME.unpack(payload)
+    seconds, micros = raw >> _TIME_US_BITS, raw & _TIME_US_MASK
+    if micros >= 1_000_000:
+        # 21 bits can hold up to 2.1 s of microseconds; such a value has no unique float
+        # form, so keep the block raw rather than lose its exact bits on a rebuild.
+        return None
+    return Time(time_s=seconds + micros / 1e6)
+
+
+def _build_time(t: Time) -> bytes:
+    if not math.isfinite(t.time_s) or t.time_s < 0:
+        raise NavdataError(f"Time.time_s must be finite and >= 0, got {t.time_s!r}")
+    seconds = math.floor(t.time_s)
+    micros = round((t.time_s - seconds) * 1e6)
+    if micros == 1_000_000:
+        seconds, micros = seconds + 1, 0
+    if seconds >= 1 << (32 - _TIME_US_BITS):
+        raise NavdataError(f"Time.time_s {t.time_s} exceeds the 11-bit seconds field")
+    return _TIME.pack((seconds << _TIME_US_BITS) | micros)
+
+
+_CTRL_STATES = frozenset(int(s) for s in CtrlState)
+_register(_Codec(Demo, _DEMO.size, _parse_demo, _build_demo))
+_register(_Codec(Time, _TIME.size, _parse_time, _build_time))
+
+OPTION_TYPES: Mapping[int, type[NavdataOption]] = MappingProxyType(
+    {tag: codec.cls for tag, codec in sorted(_CODECS.items())}
+)
+"""Option id -> typed class, for ids 0..27."""
+
+
+# -- the packet ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Navdata:
+    """One navdata datagram: header fields and its option blocks in wire order.
+
+    The checksum is not stored: :func:`parse_navdata` verifies it and
+    :func:`build_navdata` computes it.
+    """
+
+    state: DroneState
+    sequence: int
+    vision_flag: int = 0
+    options: tuple[NavdataOption, ...] = ()
+
+    @property
+    def demo(self) -> Demo | None:
+        """The demo block, or None (bootstrap packets have none)."""
+        return self.option(Demo)
+
+    def option(self, cls: type[_Opt]) -> _Opt | None:
+        """The first option block of type ``cls``, or None."""
+        for opt in self.options:
+            if isinstance(opt, cls):
+                return opt
+        return None
+
+    @classmethod
+    def bootstrap(cls, state: DroneState, sequence: int, vision_flag: int = 0) -> Navdata:
+        """A header-only packet, as the drone sends before ``general:navdata_demo`` is set."""
+        return cls(state | DroneState.NAVDATA_BOOTSTRAP, sequence, vision_flag, ())
+
+    @classmethod
+    def with_demo(
+        cls, state: DroneState, sequence: int, demo: Demo, *, vision_flag: int = 0
+    ) -> Navdata:
+        """A demo-mode packet (what the drone streams at 15 Hz after navdata_demo=TRUE)."""
+        return cls(state | DroneState.NAVDATA_DEMO, sequence, vision_flag, (demo,))
+
+
+def checksum(data: bytes) -> int:
+    """The navdata checksum: the 32-bit unsigned sum of every byte."""
+    return sum(data) & _U32
+
+
+def _parse_option(tag: int, payload: bytes) -> NavdataOption:
+    codec = _CODECS.get(tag)
+    if codec is None or len(payload) != codec.size:
+        return RawOption(tag, payload)
+    value = codec.parse(payload)
+    return RawOption(tag, payload) if value is None else value
+
+
+def parse_navdata(data: bytes) -> Navdata:
+    """Parse one navdata datagram; any rule broken raises ``NavdataError``."""
+    n = len(data)
+    if n < BOOTSTRAP_SIZE:
+        raise NavdataError(
+            f"navdata packet of {n} bytes is shorter than the {BOOTSTRAP_SIZE}-byte minimum"
+        )
+    magic, state, sequence, vision_flag = _HEADER.unpack_from(data, 0)
+    if magic != NAVDATA_MAGIC:
+        raise NavdataError(f"bad navdata magic 0x{magic:08x}, expected 0x{NAVDATA_MAGIC:08x}")
+    options: list[NavdataOption] = []
+    offset = _HEADER.size
+    while True:
+        if offset + _PREFIX.size > n:
+            raise NavdataError(f"navdata truncated at byte {offset} of {n}: no checksum block")
+        tag, size = _PREFIX.unpack_from(data, offset)
+        if size < _PREFIX.size:
+            raise NavdataError(f"navdata option {tag} at byte {offset} has size {size} < 4")
+        if offset + size > n:
+            raise NavdataError(
+                f"navdata option {tag} at byte {offset} has size {size}, "
+                f"only {n - offset} bytes left"
+            )
+        if tag == CHECKSUM_TAG:
+            if size != _CHECKSUM_BLOCK.size:
+                raise NavdataError(f"navdata checksum block has size {size}, expected 8")
+            (expected,) = struct.unpack_from("<I", data, offset + _PREFIX.size)
+            computed = checksum(data[:offset])
+            if expected != computed:
+                raise NavdataError(
+                    f"navdata checksum mismatch: packet says {expected}, computed {computed}"
+                )
+            if offset + size != n:
+                raise NavdataError(f"{n - offset - size} bytes after the navdata checksum block")
+            break
+        options.append(_parse_option(tag, data[offset + _PREFIX.size : offset + size]))
+        offset += size
+    return Navdata(DroneState(state), sequence, vision_flag, tuple(options))
+
+
+def _build_option(option: NavdataOption) -> bytes:
+    if isinstance(option, RawOption):
+        tag, payload = option.tag, option.data
+    else:
+        codec = _CODECS_BY_CLASS.get(type(option))
+        if codec is None:
+            raise NavdataError(f"not a navdata option: {option!r}")
+        tag, payload = codec.cls.TAG, codec.build(option)
+    if tag == CHECKSUM_TAG or not 0 <= tag < CHECKSUM_TAG:
+        raise NavdataError(f"invalid navdata option tag {tag}")
+    if len(payload) + _PREFIX.size > 0xFFFF:
+        raise NavdataError(f"navdata option {tag} payload of {len(payload)} bytes is too large")
+    return _PREFIX.pack(tag, len(payload) + _PREFIX.size) + payload
+
+
+def build_navdata(navdata: Navdata) -> bytes:
+    """Serialise ``navdata`` with a correct checksum: the inverse of ``parse_navdata``."""
+    try:
+        parts = [
+            _HEADER.pack(NAVDATA_MAGIC, int(navdata.state), navdata.sequence, navdata.vision_flag)
+        ]
+        parts.extend(_build_option(opt) for opt in navdata.options)
+    except (struct.error, TypeError, ValueError, OverflowError) as exc:
+        raise NavdataError(f"cannot build navdata: {exc}") from exc
+    body = b"".join(parts)
+    return body + _CHECKSUM_BLOCK.pack(CHECKSUM_TAG, _CHECKSUM_BLOCK.size, checksum(body))
