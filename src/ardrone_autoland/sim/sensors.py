@@ -1,0 +1,205 @@
+"""What the AR.Drone 2.0's sensors report about the true state: a pure measurement model.
+
+``measure(state, sensor_state, params, rng) -> (reading, sensor_state)`` turns the true
+:class:`~ardrone_autoland.sim.dynamics.SimState` into the values navdata carries (the
+server builds the packets and decides their rates): ultrasound altitude, optical-flow
+velocities in the drone's heading frame, attitude angles and battery. ``SensorState``
+carries the slowly varying errors (optical-flow bias, heading drift) from one call to the
+next; the time step between calls is taken from ``state.time_s``, so the model does not
+depend on how often the server samples it.
+
+Units are SI; the navdata codec converts to mm, mm/s and millidegrees on the wire.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import structlog
+
+from ardrone_autoland.geometry import wrap_angle
+from ardrone_autoland.sim.dynamics import CtrlState, SimState
+
+log = structlog.get_logger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class SensorParams:
+    """Every knob of the sensor models, with where its default comes from."""
+
+    sonar_noise_m: float = 0.01
+    """Std of the ultrasound altitude noise (the 2.0's 40 kHz sonar: about 1 cm)."""
+    sonar_min_m: float = 0.2
+    """Minimum range of the sonar. Below it, in flight, the echo merges with the transmit
+    pulse and the firmware keeps reporting about this value (an assumption: Parrot does
+    not document it); on the ground, landed, navdata reports 0 (as the real capture
+    ``navdata.bin`` of a landed drone shows)."""
+    sonar_max_m: float = 6.0
+    """Maximum range (SDK: about 6 m); above it the reading saturates here."""
+    flow_noise_m_s: float = 0.02
+    """Std of the optical-flow velocity noise per axis (a few cm/s at 1 m over a
+    textured floor)."""
+    flow_bias_std_m_s: float = 0.01
+    """Stationary std of the slow optical-flow bias per axis (OU random walk)."""
+    flow_bias_time_constant_s: float = 20.0
+    """Correlation time of that bias."""
+    flow_bias_max_m_s: float = 0.05
+    """Hard bound on the bias."""
+    attitude_noise_rad: float = 0.002
+    """Std of the theta/phi noise (the IMU attitude is good to about 0.1 degree)."""
+    psi_noise_rad: float = 0.003
+    """Std of the psi (heading) noise."""
+    psi_drift_rad_s: float = 0.0
+    """Gyro heading drift rate (default none: tests align yaw exactly)."""
+    psi_offset_rad: float = 0.0
+    """Navdata psi = -(world yaw) + psi_offset_rad, the inverse of
+    ``geometry.yaw_from_psi(psi, offset)``: the compass's heading of the marker frame."""
+
+
+@dataclass(frozen=True, slots=True)
+class SensorState:
+    """Slowly varying sensor errors, carried between :func:`measure` calls."""
+
+    flow_bias_m_s: tuple[float, float] = (0.0, 0.0)
+    """(forward, right) optical-flow bias."""
+    psi_drift_rad: float = 0.0
+    last_time_s: float | None = None
+    """``state.time_s`` of the previous call (None: first call, no bias update)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SensorReading:
+    """What navdata reports, in SI units (before wire conversion).
+
+    ``vx_m_s`` / ``vy_m_s`` are the optical-flow velocities in the heading frame (x
+    forward, y right) as the SDK reports them; ``vz_m_s`` is along body z (down positive);
+    ``altitude_m`` is the sonar height; ``psi_rad`` follows the Parrot convention
+    (clockwise), see :attr:`SensorParams.psi_offset_rad`.
+    """
+
+    time_s: float
+    altitude_m: float
+    vx_m_s: float
+    vy_m_s: float
+    vz_m_s: float
+    theta_rad: float
+    phi_rad: float
+    psi_rad: float
+    battery_pct: int
+    ctrl_state: CtrlState
+    flying: bool
+    emergency: bool
+
+
+def _ou(value: float, std: float, tau_s: float, dt_s: float, rng: np.random.Generator) -> float:
+    if std <= 0.0 or dt_s <= 0.0:
+        return value if std > 0.0 else 0.0
+    a = math.exp(-dt_s / tau_s)
+    return value * a + std * math.sqrt(1.0 - a * a) * float(rng.standard_normal())
+
+
+def sonar_altitude(
+    true_altitude_m: float, flying: bool, params: SensorParams, noise_m: float
+) -> float:
+    """The ultrasound reading for a true height (noise already drawn), with range limits.
+
+    A drone that is not flying reports 0, as the landed capture does.
+    """
+    if not flying:
+        return 0.0
+    reading = true_altitude_m + noise_m
+    return min(max(reading, params.sonar_min_m), params.sonar_max_m)
+
+
+def measure(
+    state: SimState,
+    sensor_state: SensorState,
+    params: SensorParams,
+    rng: np.random.Generator,
+) -> tuple[SensorReading, SensorState]:
+    """One reading of every sensor for the true ``state``; returns the new sensor state.
+
+    Pure; the randomness comes from ``rng`` only. Call it whenever navdata is due (15 Hz
+    demo, 200 Hz full): the bias random walk uses the time since the previous call.
+    """
+    dt_s = (
+        0.0
+        if sensor_state.last_time_s is None
+        else max(0.0, state.time_s - sensor_state.last_time_s)
+    )
+    bf = min(
+        max(
+            _ou(
+                sensor_state.flow_bias_m_s[0],
+                params.flow_bias_std_m_s,
+                params.flow_bias_time_constant_s,
+                dt_s,
+                rng,
+            ),
+            -params.flow_bias_max_m_s,
+        ),
+        params.flow_bias_max_m_s,
+    )
+    br = min(
+        max(
+            _ou(
+                sensor_state.flow_bias_m_s[1],
+                params.flow_bias_std_m_s,
+                params.flow_bias_time_constant_s,
+                dt_s,
+                rng,
+            ),
+            -params.flow_bias_max_m_s,
+        ),
+        params.flow_bias_max_m_s,
+    )
+    psi_drift = sensor_state.psi_drift_rad + params.psi_drift_rad_s * dt_s
+    noise = rng.standard_normal(6)
+
+    flying = state.is_flying
+    altitude = sonar_altitude(
+        state.altitude_m, flying, params, params.sonar_noise_m * float(noise[0])
+    )
+
+    vx_w, vy_w, vz_w = state.velocity_m_s
+    c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
+    # Heading frame as in geometry.world_to_heading: forward = (-s, c), right = (c, s).
+    v_fwd = -s * vx_w + c * vy_w
+    v_right = c * vx_w + s * vy_w
+    on_ground = state.altitude_m <= 0.0 and not flying
+    if on_ground:
+        # Landed: the firmware's velocity estimate reads ~0 (flow is not integrated).
+        vx, vy, vz = 0.0, 0.0, 0.0
+    else:
+        vx = v_fwd + bf + params.flow_noise_m_s * float(noise[1])
+        vy = v_right + br + params.flow_noise_m_s * float(noise[2])
+        vz = -vz_w + params.flow_noise_m_s * float(noise[3])
+
+    theta = state.theta_rad + params.attitude_noise_rad * float(noise[4])
+    phi = state.phi_rad + params.attitude_noise_rad * float(noise[5])
+    psi = wrap_angle(
+        -state.yaw_rad
+        + params.psi_offset_rad
+        + psi_drift
+        + params.psi_noise_rad * float(rng.standard_normal())
+    )
+    reading = SensorReading(
+        time_s=state.time_s,
+        altitude_m=altitude,
+        vx_m_s=vx,
+        vy_m_s=vy,
+        vz_m_s=vz,
+        theta_rad=theta,
+        phi_rad=phi,
+        psi_rad=psi,
+        battery_pct=int(max(0.0, min(100.0, state.battery_pct))),
+        ctrl_state=state.ctrl_state,
+        flying=flying,
+        emergency=state.emergency,
+    )
+    new_sensor_state = SensorState(
+        flow_bias_m_s=(bf, br), psi_drift_rad=psi_drift, last_time_s=state.time_s
+    )
+    return reading, new_sensor_state
