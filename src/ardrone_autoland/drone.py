@@ -1,0 +1,526 @@
+"""`Drone`: the async client of one AR.Drone 2.0, owning its three channels.
+
+    async with Drone("192.168.1.1") as drone:
+        drone.takeoff()
+        async for sample in drone.navdata():
+            ...
+
+Entering connects: it starts navdata (resending the start request until packets arrive;
+`LinkLostError` if none come within `connect_timeout_s`), takes the drone out of bootstrap
+mode by setting ``general:navdata_demo``, and starts the video channel. Leaving the block
+for any reason (exception, cancellation, Ctrl-C) sends land while the drone is airborne,
+then stops every task and closes every socket.
+
+Commands are plain methods that send at once (the AT keepalive repeats the current REF and
+PCMD every 30 ms); `configure` and `use_camera` are coroutines because they wait for the
+drone to acknowledge.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import secrets
+import socket
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Literal
+
+import structlog
+
+from ardrone_autoland.clock import monotonic_s
+from ardrone_autoland.errors import ConfigHandshakeError, LinkLostError
+from ardrone_autoland.protocol import at as at_codec
+from ardrone_autoland.protocol.navdata import DroneState
+from ardrone_autoland.transport.at import AtChannel
+from ardrone_autoland.transport.navdata import NavdataChannel, NavdataSample, NavdataStream
+from ardrone_autoland.transport.streams import LatestStream
+from ardrone_autoland.transport.video import VideoChannel, VideoFrame
+
+log = structlog.get_logger(__name__)
+
+__all__ = ["Drone", "DroneStats", "NavdataSample", "VideoFrame"]
+
+# video:video_channel on the 2.0 firmware: 0 = horizontal (front) camera, 1 = vertical
+# (bottom) camera (ZAP_CHANNEL_HORI / ZAP_CHANNEL_VERT; the 1.0's picture-in-picture
+# values 2 and 3 are gone on the 2.0).
+CAMERA_CHANNELS: dict[str, str] = {"front": "0", "bottom": "1"}
+
+# Config categories the 2.0 keeps per session / profile / application (multiconfig): the
+# drone ignores a CONFIG for these unless a matching CONFIG_IDS precedes it. The rest
+# (general, network, pic, syslog) are common to all sessions.
+_COMMON_CATEGORIES = frozenset({"general", "network", "pic", "syslog"})
+
+_APPLICATION_NAME = "ardrone_autoland"
+_PROFILE_NAME = "ardrone_autoland"
+
+
+_Predicate = Callable[[NavdataSample], bool]
+
+
+def _crc_id(name: str) -> str:
+    # The SDK derives application and profile ids as 8 hex digits from a CRC of a name.
+    return f"{zlib.crc32(name.encode()):08x}"
+
+
+@dataclass(frozen=True, slots=True)
+class DroneStats:
+    """A snapshot of the channel counters."""
+
+    at_datagrams_sent: int
+    at_commands_sent: int
+    at_keepalives_sent: int
+    at_sequence: int
+    comwdg_sent: int
+    navdata_received: int
+    navdata_dropped_old: int
+    navdata_dropped_foreign: int
+    navdata_dropped_invalid: int
+    navdata_start_requests: int
+    navdata_link_lost: int
+    video_connections: int
+    video_connect_failures: int
+    video_frames_received: int
+    video_frames_decoded: int
+    video_frames_skipped: int
+    video_frames_dropped: int
+    video_pave_resyncs: int
+
+    @property
+    def navdata_dropped(self) -> int:
+        return (
+            self.navdata_dropped_old + self.navdata_dropped_foreign + self.navdata_dropped_invalid
+        )
+
+
+def _clamp_unit(name: str, value: float) -> float:
+    value = float(value)
+    if math.isnan(value):
+        raise ValueError(f"{name} is NaN")
+    return min(1.0, max(-1.0, value))
+
+
+class Drone:
+    """Async client of one AR.Drone 2.0 (see the module docstring).
+
+    Parameters beyond the ports: `navdata_timeout_s` (silence after which the navdata
+    stream raises `LinkLostError`), `keepalive_period_s` (AT keepalive, <= 30 ms keeps the
+    drone's 2 s watchdog far away), `navdata_demo` (True: demo navdata at 15 Hz, False: all
+    options at 200 Hz, None: leave the drone as it is), `video` (start the video channel on
+    entry; `frames()` starts it anyway), `video_gray`, `config_timeout_s` (per handshake),
+    `pcmd_hold_s` (a move() not renewed within this falls back to hover; None: never),
+    `session_id` / `profile_id` / `application_id` (8 hex digits; a random session by
+    default), `local_host` (address to bind the navdata socket).
+    """
+
+    def __init__(
+        self,
+        host: str = "192.168.1.1",
+        *,
+        at_port: int = at_codec.AT_PORT,
+        navdata_port: int = at_codec.NAVDATA_PORT,
+        video_port: int = at_codec.VIDEO_PORT,
+        navdata_timeout_s: float = 1.0,
+        keepalive_period_s: float = 0.03,
+        navdata_resend_s: float = 0.25,
+        connect_timeout_s: float = 5.0,
+        config_timeout_s: float = 2.0,
+        config_resend_s: float = 0.25,
+        navdata_demo: bool | None = True,
+        video: bool = True,
+        video_gray: bool = False,
+        video_reconnect_min_s: float = 0.1,
+        video_reconnect_max_s: float = 2.0,
+        pcmd_hold_s: float | None = 1.0,
+        land_repeats: int = 5,
+        session_id: str | None = None,
+        profile_id: str | None = None,
+        application_id: str | None = None,
+        local_host: str = "0.0.0.0",
+    ) -> None:
+        self.host = host
+        self._ports = (at_port, navdata_port, video_port)
+        self._navdata_timeout_s = navdata_timeout_s
+        self._keepalive_period_s = keepalive_period_s
+        self._navdata_resend_s = navdata_resend_s
+        self._connect_timeout_s = connect_timeout_s
+        self._config_timeout_s = config_timeout_s
+        self._config_resend_s = config_resend_s
+        self._navdata_demo = navdata_demo
+        self._video_enabled = video
+        self._video_gray = video_gray
+        self._video_reconnect = (video_reconnect_min_s, video_reconnect_max_s)
+        self._pcmd_hold_s = pcmd_hold_s
+        self._land_repeats = max(1, land_repeats)
+        self.session_id = session_id or secrets.token_hex(4)
+        self.profile_id = profile_id or _crc_id(_PROFILE_NAME)
+        self.application_id = application_id or _crc_id(_APPLICATION_NAME)
+        for name, value in (
+            ("session_id", self.session_id),
+            ("profile_id", self.profile_id),
+            ("application_id", self.application_id),
+        ):
+            if len(value) != 8 or any(c not in "0123456789abcdefABCDEF" for c in value):
+                raise ValueError(f"{name} must be 8 hex digits, got {value!r}")
+        self._local_host = local_host
+        self._at: AtChannel | None = None
+        self._nav: NavdataChannel | None = None
+        self._video: VideoChannel | None = None
+        self._config_lock = asyncio.Lock()
+        self._ids_ready = False
+        self._comwdg_sent = 0
+        self._last_comwdg_s = -math.inf
+        self._emergency_from: bool | None = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    async def __aenter__(self) -> Drone:
+        try:
+            await self._connect()
+        except BaseException:
+            await self._close(land=False)
+            raise
+        return self
+
+    async def _connect(self) -> None:
+        at_port, navdata_port, video_port = self._ports
+        ip = await self._resolve(self.host)
+        self._at = AtChannel(
+            ip, at_port, keepalive_period_s=self._keepalive_period_s, pcmd_hold_s=self._pcmd_hold_s
+        )
+        self._nav = NavdataChannel(
+            ip,
+            navdata_port,
+            local_host=self._local_host,
+            timeout_s=self._navdata_timeout_s,
+            resend_s=self._navdata_resend_s,
+        )
+        self._nav.add_listener(self._on_navdata)
+        self._video = VideoChannel(
+            ip,
+            video_port,
+            gray=self._video_gray,
+            reconnect_min_s=self._video_reconnect[0],
+            reconnect_max_s=self._video_reconnect[1],
+        )
+        await self._at.start()
+        await self._nav.start()
+        first = await self._nav.wait_first(self._connect_timeout_s)
+        log.info(
+            "drone_connected",
+            host=self.host,
+            bootstrap=bool(first.state & DroneState.NAVDATA_BOOTSTRAP),
+            state=int(first.state),
+        )
+        if self._navdata_demo is not None:
+            # Also the way out of bootstrap mode, where the drone sends headers only.
+            await self.configure("general:navdata_demo", "TRUE" if self._navdata_demo else "FALSE")
+        if self._video_enabled:
+            self._video.start()
+
+    @staticmethod
+    async def _resolve(host: str) -> str:
+        # Datagrams are matched against the drone's address, so compare numeric IPs.
+        infos = await asyncio.get_running_loop().getaddrinfo(
+            host, None, family=socket.AF_INET, type=socket.SOCK_DGRAM
+        )
+        if not infos:
+            raise LinkLostError(f"cannot resolve {host!r}")
+        return str(infos[0][4][0])
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc is not None and not isinstance(exc, asyncio.CancelledError | Exception):
+            log.warning("drone_exit_interrupted", error=type(exc).__name__)
+        await self._close(land=True)
+
+    async def _close(self, *, land: bool) -> None:
+        cancelled = False
+        try:
+            if land and self._at is not None and self.airborne:
+                try:
+                    await self._land_burst()
+                except asyncio.CancelledError:
+                    # Cancelled again while landing: finish the burst without waiting, still
+                    # close everything, then let the cancellation through.
+                    cancelled = True
+                    for _ in range(self._land_repeats):
+                        self._at.send(at_codec.LAND, at_codec.HOVER)
+        finally:
+            for channel in (self._video, self._nav, self._at):
+                if channel is None:
+                    continue
+                try:
+                    await channel.close()
+                except asyncio.CancelledError:
+                    cancelled = True
+                    await channel.close()
+        if cancelled:
+            raise asyncio.CancelledError
+
+    async def _land_burst(self) -> None:
+        assert self._at is not None
+        log.info("drone_landing_on_exit", repeats=self._land_repeats)
+        self._at.clear_emergency()
+        self._at.set_pcmd(at_codec.HOVER)
+        # REF without the take-off bit, a few times spread over ~100 ms, because one UDP
+        # datagram may be lost; the keepalive sends it too while we wait.
+        self._at.set_fly(False)
+        for i in range(self._land_repeats):
+            self._at.send(at_codec.LAND, at_codec.HOVER)
+            if i + 1 < self._land_repeats:
+                await asyncio.sleep(self._keepalive_period_s)
+
+    # -- state -----------------------------------------------------------------------------
+
+    def _channels(self) -> tuple[AtChannel, NavdataChannel, VideoChannel]:
+        if self._at is None or self._nav is None or self._video is None:
+            raise RuntimeError("use Drone inside 'async with'")
+        return self._at, self._nav, self._video
+
+    @property
+    def navdata_latest(self) -> NavdataSample | None:
+        """The newest accepted navdata packet, or None before the first."""
+        return None if self._nav is None else self._nav.latest.value
+
+    @property
+    def flying(self) -> bool:
+        """Whether the newest navdata says the drone is flying (state bit 0)."""
+        sample = self.navdata_latest
+        return sample is not None and bool(sample.state & DroneState.FLYING)
+
+    @property
+    def airborne(self) -> bool:
+        """Flying by navdata, or told to take off and not told to land since."""
+        return self.flying or (self._at is not None and self._at.fly)
+
+    @property
+    def stats(self) -> DroneStats:
+        at_stats = self._at.stats if self._at is not None else None
+        nav = self._nav.stats if self._nav is not None else None
+        vid = self._video.stats if self._video is not None else None
+        return DroneStats(
+            at_datagrams_sent=at_stats.datagrams_sent if at_stats else 0,
+            at_commands_sent=at_stats.commands_sent if at_stats else 0,
+            at_keepalives_sent=at_stats.keepalives_sent if at_stats else 0,
+            at_sequence=self._at.sequence if self._at is not None else 0,
+            comwdg_sent=self._comwdg_sent,
+            navdata_received=nav.received if nav else 0,
+            navdata_dropped_old=nav.dropped_old if nav else 0,
+            navdata_dropped_foreign=nav.dropped_foreign if nav else 0,
+            navdata_dropped_invalid=nav.dropped_invalid if nav else 0,
+            navdata_start_requests=nav.start_requests if nav else 0,
+            navdata_link_lost=nav.link_lost if nav else 0,
+            video_connections=vid.connections if vid else 0,
+            video_connect_failures=vid.connect_failures if vid else 0,
+            video_frames_received=vid.frames_received if vid else 0,
+            video_frames_decoded=vid.frames_decoded if vid else 0,
+            video_frames_skipped=vid.frames_skipped if vid else 0,
+            video_frames_dropped=vid.frames_dropped if vid else 0,
+            video_pave_resyncs=vid.pave_resyncs if vid else 0,
+        )
+
+    def _on_navdata(self, sample: NavdataSample) -> None:
+        at = self._at
+        if at is None:
+            return
+        state = sample.state
+        if state & DroneState.COM_WATCHDOG and sample.received_s - self._last_comwdg_s >= 0.05:
+            # The drone's com watchdog fired (no valid AT for a while); COMWDG resets it.
+            # Once per 50 ms is plenty even with 200 Hz full navdata.
+            self._last_comwdg_s = sample.received_s
+            self._comwdg_sent += 1
+            at.send(at_codec.Comwdg())
+            log.info("comwdg_sent", sequence=sample.navdata.sequence)
+        if (
+            self._emergency_from is not None
+            and at.emergency_pending
+            and bool(state & DroneState.EMERGENCY) != self._emergency_from
+        ):
+            # The drone took the toggle: stop holding the bit, or it would toggle back.
+            at.clear_emergency()
+            self._emergency_from = None
+
+    # -- streams ---------------------------------------------------------------------------
+
+    def navdata(self) -> NavdataStream:
+        """A new stream of navdata samples (newest each read; `LinkLostError` on silence)."""
+        _, nav, _ = self._channels()
+        return nav.stream()
+
+    def frames(self) -> LatestStream[VideoFrame]:
+        """A new stream of decoded video frames (newest each read). Starts video if off."""
+        _, _, video = self._channels()
+        if not video.started:
+            video.start()
+        return video.stream()
+
+    # -- commands --------------------------------------------------------------------------
+
+    def takeoff(self) -> None:
+        at, _, _ = self._channels()
+        sample = self.navdata_latest
+        if sample is not None and sample.state & DroneState.EMERGENCY:
+            log.warning("takeoff_in_emergency", hint="emergency() toggles the emergency state")
+        at.clear_emergency()
+        at.set_pcmd(at_codec.HOVER)
+        at.set_fly(True)
+        log.info("takeoff")
+
+    def land(self) -> None:
+        at, _, _ = self._channels()
+        at.set_pcmd(at_codec.HOVER)
+        at.set_fly(False)
+        log.info("land")
+
+    def emergency(self, hold_s: float = 1.0) -> None:
+        """Toggle emergency: cut the motors, or leave emergency mode if in it.
+
+        The REF emergency bit is held until navdata shows the emergency state change, or
+        `hold_s` at most (the SDK's rule: set it until the state changes).
+        """
+        at, _, _ = self._channels()
+        sample = self.navdata_latest
+        self._emergency_from = bool(sample.state & DroneState.EMERGENCY) if sample else None
+        at.set_fly(False)
+        at.pulse_emergency(monotonic_s() + hold_s)
+        log.warning("emergency_toggled", was_emergency=self._emergency_from)
+
+    def hover(self) -> None:
+        at, _, _ = self._channels()
+        at.set_pcmd(at_codec.HOVER)
+
+    def move(
+        self, *, roll: float = 0.0, pitch: float = 0.0, gaz: float = 0.0, yaw: float = 0.0
+    ) -> None:
+        """Progressive PCMD; each value is a fraction of its configured maximum in [-1, 1].
+
+        Values beyond +-1 are clamped (a controller saturating is normal); NaN raises
+        ValueError, since it means the caller's maths broke. Signs are the SDK's (see
+        geometry.py): roll > 0 right, pitch < 0 forward, gaz > 0 up, yaw > 0 clockwise.
+        """
+        at, _, _ = self._channels()
+        at.set_pcmd(
+            at_codec.Pcmd(
+                roll=_clamp_unit("roll", roll),
+                pitch=_clamp_unit("pitch", pitch),
+                gaz=_clamp_unit("gaz", gaz),
+                yaw=_clamp_unit("yaw", yaw),
+                progressive=True,
+            )
+        )
+
+    def flat_trim(self) -> None:
+        """Tell the drone it is level (only on the ground)."""
+        at, _, _ = self._channels()
+        at.send(at_codec.Ftrim())
+
+    def calibrate_magnetometer(self) -> None:
+        """Start the magnetometer calibration (only in flight; the drone spins once)."""
+        at, _, _ = self._channels()
+        at.send(at_codec.Calib(device=0))
+
+    async def use_camera(self, camera: Literal["bottom", "front"]) -> None:
+        """Switch the video stream to the bottom or front camera (a session setting)."""
+        if camera not in CAMERA_CHANNELS:
+            raise ValueError(f"camera must be 'bottom' or 'front', got {camera!r}")
+        await self.configure("video:video_channel", CAMERA_CHANNELS[camera])
+
+    async def configure(self, key: str, value: str) -> None:
+        """Set one configuration key with the acknowledged handshake.
+
+        CONFIG (preceded by CONFIG_IDS once multiconfig is on), wait for state bit 6
+        (COMMAND_ACK), send CTRL 5,0, wait for bit 6 to clear; each step resends its
+        command every `config_resend_s` and the whole handshake raises
+        `ConfigHandshakeError` after `config_timeout_s`. Session-level keys (anything not
+        general / network / pic / syslog) first set up the session, profile and
+        application ids, once per connection.
+        """
+        self._channels()
+        async with self._config_lock:
+            category = key.split(":", 1)[0]
+            if not self._ids_ready and category not in _COMMON_CATEGORIES:
+                await self._setup_ids()
+            await self._handshake(key, value)
+
+    async def _setup_ids(self) -> None:
+        # Order matters to the firmware: a session first, then the profile and application
+        # inside it, each with CONFIG_IDS already naming the new ids.
+        self._ids_ready = True
+        try:
+            await self._handshake("custom:session_id", self.session_id)
+            await self._handshake("custom:profile_id", self.profile_id)
+            await self._handshake("custom:application_id", self.application_id)
+        except BaseException:
+            self._ids_ready = False
+            raise
+        log.info(
+            "multiconfig_ready",
+            session_id=self.session_id,
+            profile_id=self.profile_id,
+            application_id=self.application_id,
+        )
+
+    def _config_commands(self, key: str, value: str) -> tuple[at_codec.AtCommand, ...]:
+        config = at_codec.Config(key=key, value=value)
+        if not self._ids_ready:
+            return (config,)
+        ids = at_codec.ConfigIds(
+            session_id=self.session_id, user_id=self.profile_id, application_id=self.application_id
+        )
+        return (ids, config)
+
+    async def _handshake(self, key: str, value: str) -> None:
+        _, nav, _ = self._channels()
+        deadline_s = monotonic_s() + self._config_timeout_s
+        ack = at_codec.Ctrl(mode=at_codec.CTRL_MODE_ACK, arg=0)
+
+        def acked(sample: NavdataSample) -> bool:
+            return bool(sample.state & DroneState.COMMAND_ACK)
+
+        latest = nav.latest.value
+        if latest is not None and acked(latest):
+            # A stale ACK from an earlier command would look like ours: clear it first.
+            await self._await_state(
+                key, "stale_ack_clear", lambda s: not acked(s), (ack,), deadline_s
+            )
+        config = self._config_commands(key, value)
+        await self._await_state(key, "ack", acked, config, deadline_s)
+        await self._await_state(key, "ack_clear", lambda s: not acked(s), (ack,), deadline_s)
+        log.info("config_set", key=key, value=value)
+
+    async def _await_state(
+        self,
+        key: str,
+        step: str,
+        predicate: _Predicate,
+        commands: tuple[at_codec.AtCommand, ...],
+        deadline_s: float,
+    ) -> None:
+        at, nav, _ = self._channels()
+        version = nav.latest.version
+        next_send_s = -math.inf
+        while True:
+            now_s = monotonic_s()
+            if now_s >= deadline_s:
+                raise ConfigHandshakeError(
+                    f"{key}: no {step} from the drone within {self._config_timeout_s:g} s"
+                )
+            if now_s >= next_send_s:
+                at.send(*commands)
+                next_send_s = now_s + self._config_resend_s
+            wait_s = min(deadline_s, next_send_s) - now_s
+            try:
+                version, sample = await nav.latest.wait_newer(version, wait_s)
+            except TimeoutError:
+                continue
+            except StopAsyncIteration:
+                raise ConfigHandshakeError(f"{key}: drone closed during {step}") from None
+            if predicate(sample):
+                return

@@ -1,0 +1,200 @@
+"""The AT command channel: UDP to port 5556, one sequence counter, a 30 ms keepalive.
+
+All encoding goes through `ardrone_autoland.protocol.at`; this module only owns the socket,
+the counter and the timer. The drone drops to hover after 2 s without a command (its link
+watchdog) and ignores commands whose sequence number is not newer than the last it took, so
+every command of this client, keepalive or not, takes its number from the one counter here.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Iterable
+
+import structlog
+
+from ardrone_autoland.clock import monotonic_s
+from ardrone_autoland.protocol import at as at_codec
+from ardrone_autoland.transport.streams import cancel_and_wait
+
+log = structlog.get_logger(__name__)
+
+__all__ = ["AtChannel", "AtStats"]
+
+
+class AtStats:
+    """Mutable counters of the AT channel (snapshotted into `DroneStats`)."""
+
+    __slots__ = ("commands_sent", "datagrams_sent", "keepalives_sent", "send_errors")
+
+    def __init__(self) -> None:
+        self.datagrams_sent = 0
+        self.commands_sent = 0
+        self.keepalives_sent = 0
+        self.send_errors = 0
+
+
+class _AtProtocol(asyncio.DatagramProtocol):
+    def __init__(self, stats: AtStats) -> None:
+        self._stats = stats
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable while the drone boots, or a Wi-Fi hiccup: keep sending,
+        # the keepalive is what brings the link back.
+        self._stats.send_errors += 1
+        log.debug("at_send_error", error=str(exc))
+
+
+class AtChannel:
+    """Owns the AT socket; sends commands now and keeps the link alive in between.
+
+    Between commands, every `keepalive_period_s` it sends the current REF (take-off and
+    emergency bits) and the current PCMD; a PCMD not renewed within `pcmd_hold_s` falls
+    back to hover, so a stalled caller cannot leave the drone drifting.
+    """
+
+    def __init__(
+        self,
+        host: str,
+        port: int = at_codec.AT_PORT,
+        *,
+        keepalive_period_s: float = 0.03,
+        pcmd_hold_s: float | None = 1.0,
+    ) -> None:
+        if not keepalive_period_s > 0:
+            raise ValueError("keepalive_period_s must be > 0")
+        self._addr = (host, port)
+        self._period_s = keepalive_period_s
+        self._pcmd_hold_s = pcmd_hold_s
+        self._seq = 0
+        self._transport: asyncio.DatagramTransport | None = None
+        self._task: asyncio.Task[None] | None = None
+        self.stats = AtStats()
+        self._fly = False
+        self._emergency_until_s = -math.inf
+        self._pcmd: at_codec.Pcmd = at_codec.HOVER
+        self._pcmd_set_s = 0.0
+
+    # -- state the keepalive repeats -------------------------------------------------------
+
+    @property
+    def fly(self) -> bool:
+        """Whether REF carries the take-off bit (what we last asked for)."""
+        return self._fly
+
+    @property
+    def pcmd(self) -> at_codec.Pcmd:
+        return self._pcmd
+
+    @property
+    def sequence(self) -> int:
+        """The last sequence number used."""
+        return self._seq
+
+    def _ref(self, now_s: float) -> at_codec.Ref:
+        return at_codec.Ref(takeoff=self._fly, emergency=now_s < self._emergency_until_s)
+
+    def set_fly(self, fly: bool) -> None:
+        """Set the REF take-off bit and send REF + PCMD now (the keepalive repeats it)."""
+        self._fly = fly
+        self.send_state()
+
+    def pulse_emergency(self, until_s: float) -> None:
+        """Keep the REF emergency bit set until `until_s` (or `clear_emergency`).
+
+        The SDK says to hold the bit until the drone's emergency state changes; a single
+        datagram could be lost.
+        """
+        self._emergency_until_s = until_s
+        self.send_state()
+
+    def clear_emergency(self) -> None:
+        self._emergency_until_s = -math.inf
+
+    @property
+    def emergency_pending(self) -> bool:
+        return monotonic_s() < self._emergency_until_s
+
+    def set_pcmd(self, pcmd: at_codec.Pcmd) -> None:
+        """Make `pcmd` the current motion command and send it now."""
+        self._pcmd = pcmd
+        self._pcmd_set_s = monotonic_s()
+        self.send(pcmd)
+
+    def send_state(self) -> None:
+        now_s = monotonic_s()
+        self.send(self._ref(now_s), self._current_pcmd(now_s))
+
+    def _current_pcmd(self, now_s: float) -> at_codec.Pcmd:
+        if (
+            self._pcmd is not at_codec.HOVER
+            and self._pcmd_hold_s is not None
+            and now_s - self._pcmd_set_s > self._pcmd_hold_s
+        ):
+            log.info("pcmd_expired", hold_s=self._pcmd_hold_s)
+            self._pcmd = at_codec.HOVER
+        return self._pcmd
+
+    # -- sending ---------------------------------------------------------------------------
+
+    def send(self, *commands: at_codec.AtCommand) -> None:
+        """Encode `commands` with consecutive sequence numbers and send them now.
+
+        They go in as few datagrams as the 1024-byte limit allows, in order. Before `start`
+        or after `close` this is a no-op (logged), never an exception: a land on the way
+        out must not fail because the socket is already gone.
+        """
+        self._send(commands)
+
+    def _send(self, commands: Iterable[at_codec.AtCommand]) -> int:
+        encoded = []
+        for command in commands:
+            self._seq += 1
+            encoded.append(at_codec.encode(command, self._seq))
+        if self._transport is None or self._transport.is_closing():
+            log.debug("at_send_while_closed", commands=len(encoded))
+            return 0
+        datagrams = at_codec.pack(encoded)
+        for datagram in datagrams:
+            self._transport.sendto(datagram)
+        self.stats.datagrams_sent += len(datagrams)
+        self.stats.commands_sent += len(encoded)
+        return len(datagrams)
+
+    # -- lifecycle -------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(
+            lambda: _AtProtocol(self.stats), remote_addr=self._addr
+        )
+        self._transport = transport
+        self._task = asyncio.create_task(self._keepalive(), name="ardrone-at-keepalive")
+
+    async def _keepalive(self) -> None:
+        # A deadline schedule rather than sleep(period) in a loop, so a late wake-up does
+        # not push every later send back; after a long stall it restarts from now instead
+        # of bursting to catch up.
+        next_s = monotonic_s()
+        while True:
+            now_s = monotonic_s()
+            if now_s >= next_s:
+                self._send((self._ref(now_s), self._current_pcmd(now_s)))
+                self.stats.keepalives_sent += 1
+                next_s += self._period_s
+                if next_s < now_s:
+                    next_s = now_s + self._period_s
+            await asyncio.sleep(max(0.0, next_s - monotonic_s()))
+
+    async def stop_keepalive(self) -> None:
+        task, self._task = self._task, None
+        await cancel_and_wait(task)
+
+    async def close(self) -> None:
+        try:
+            await self.stop_keepalive()
+        finally:
+            if self._transport is not None:
+                self._transport.close()
+        log.debug("at_closed", sequence=self._seq, datagrams=self.stats.datagrams_sent)
