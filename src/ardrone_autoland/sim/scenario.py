@@ -1,0 +1,135 @@
+"""A Scenario: every knob of a simulated flight, and the click options that expose them.
+
+One frozen value describes a run completely (start, marker, physics, sensors, protocol
+rates, faults, seed), so the fake drone server, the socket-free harness and every CLI
+(`autoland sim`, `autoland fly --sim`, `autoland bench`) simulate the same thing from the
+same options. :func:`ardrone_autoland.sim.options.scenario_options` turns the fields into
+click options, so a knob added here shows up in every command without touching them.
+
+All randomness comes from ``seed`` through :meth:`Scenario.rng` (one independent
+generator per named channel), so a run that does not depend on wall-clock scheduling (the
+harness) repeats exactly, and the server's fault pattern per packet repeats too.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ardrone_autoland.sim.dynamics import DynamicsParams
+from ardrone_autoland.sim.sensors import SensorParams
+
+# At 1 m the bottom camera sees about +-0.47 m across (320 px / fx 687.6); 2.5 m sideways
+# keeps the marker out of view up to about 5 m.
+OUT_OF_VIEW_OFFSET_M = 2.5
+
+
+def _knob(default: Any, help: str) -> Any:
+    return field(default=default, metadata={"help": help})
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """Everything that defines a simulated flight. Positions are in the world (marker) frame."""
+
+    seed: int = _knob(0, "seed of every random draw (noise, faults, drift)")
+
+    # --- start -----------------------------------------------------------------------
+    start_position_m: tuple[float, float, float] = _knob(
+        (0.25, -0.15, 0.0), "start position x y z in the marker frame (z: height)"
+    )
+    start_yaw_rad: float = _knob(0.3, "start world yaw (counter-clockwise about marker z)")
+    start_airborne: bool = _knob(False, "start hovering at --start-altitude-m instead of landed")
+    start_altitude_m: float = _knob(1.0, "hover height when starting airborne")
+    marker_in_view: bool = _knob(
+        True, f"False moves the start {OUT_OF_VIEW_OFFSET_M} m aside: marker not in view"
+    )
+
+    # --- marker(s) -------------------------------------------------------------------
+    marker_id: int = _knob(0, "id of the landing marker")
+    marker_size_m: float = _knob(0.13, "side of the marker's black square (13 cm in the paper)")
+    marker_dictionary: str = _knob("ARUCO_ORIGINAL", "OpenCV ArUco dictionary name")
+    marker_occlusion: float = _knob(0.0, "fraction of the marker covered (0..1), from one side")
+    second_marker_id: int | None = _knob(None, "id of a distracting second marker (none: absent)")
+    second_marker_position_m: tuple[float, float] = _knob(
+        (0.6, 0.35), "second marker centre x y in the marker frame"
+    )
+    second_marker_size_m: float = _knob(0.13, "second marker size")
+
+    # --- physics and sensors (the owners' parameter sets) ----------------------------
+    dynamics: DynamicsParams = field(default_factory=DynamicsParams)
+    sensors: SensorParams = field(default_factory=SensorParams)
+
+    # --- protocol rates and watchdogs (firmware behaviour) ----------------------------
+    navdata_demo_rate_hz: float = _knob(15.0, "navdata rate with general:navdata_demo TRUE")
+    navdata_full_rate_hz: float = _knob(200.0, "navdata rate with general:navdata_demo FALSE")
+    physics_rate_hz: float = _knob(200.0, "fixed physics step rate of the server")
+    video_fps: float = _knob(30.0, "video frames per second")
+    video_gop: int = _knob(15, "frames between IDR frames (2.0 firmware: 15)")
+    com_watchdog_s: float = _knob(0.05, "silence after which state bit 30 (com watchdog) is set")
+
+    # --- faults: AT channel (client -> drone) ----------------------------------------
+    at_latency_s: float = _knob(0.0, "extra one-way delay of AT datagrams")
+    at_jitter_s: float = _knob(0.0, "uniform random extra AT delay, 0..jitter")
+    at_loss: float = _knob(0.0, "probability an AT datagram is lost")
+
+    # --- faults: navdata (drone -> client) -------------------------------------------
+    navdata_latency_s: float = _knob(0.0, "extra one-way delay of navdata datagrams")
+    navdata_jitter_s: float = _knob(0.0, "uniform random extra navdata delay, 0..jitter")
+    navdata_loss: float = _knob(0.0, "probability a navdata datagram is lost")
+    navdata_duplication: float = _knob(0.0, "probability a navdata datagram is sent twice")
+    navdata_reorder: float = _knob(
+        0.0, "probability a navdata datagram is held back and sent after the next one"
+    )
+    navdata_corruption: float = _knob(0.0, "probability one byte of a navdata datagram flips")
+
+    # --- faults: video (drone -> client, TCP) ----------------------------------------
+    video_latency_s: float = _knob(0.0, "extra delay of each video frame")
+    video_jitter_s: float = _knob(0.0, "uniform random extra video delay, 0..jitter")
+    video_stall_rate_hz: float = _knob(0.0, "mean rate of video stalls (no frames sent)")
+    video_stall_s: float = _knob(0.5, "length of one video stall")
+    video_disconnect_rate_hz: float = _knob(0.0, "mean rate at which the server drops video TCP")
+    video_corruption: float = _knob(0.0, "probability one byte of a video packet flips")
+
+    def __post_init__(self) -> None:
+        for name in (
+            "at_loss",
+            "navdata_loss",
+            "navdata_duplication",
+            "navdata_reorder",
+            "navdata_corruption",
+            "video_corruption",
+            "marker_occlusion",
+        ):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1], got {value}")
+        for name in (
+            "navdata_demo_rate_hz",
+            "navdata_full_rate_hz",
+            "physics_rate_hz",
+            "video_fps",
+        ):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} must be positive")
+
+    def start_position(self) -> tuple[float, float, float]:
+        """Where the drone really starts: ``start_position_m``, moved aside if out of view."""
+        x, y, z = self.start_position_m
+        if not self.marker_in_view:
+            x += OUT_OF_VIEW_OFFSET_M
+        if self.start_airborne:
+            z = max(z, self.start_altitude_m)
+        return (x, y, z)
+
+    def rng(self, channel: str) -> np.random.Generator:
+        """An independent generator per named channel ("dynamics", "navdata", ...).
+
+        Separate streams keep one channel's draws from shifting another's when, say,
+        the video client connects a little later in one run than in another.
+        """
+        key = zlib.crc32(channel.encode())
+        return np.random.default_rng(np.random.SeedSequence([self.seed, key]))
