@@ -468,13 +468,13 @@ class PaveFramer:
                     break
                 header_size: int = fields[3]
                 frame_end = pos + self._need
-                out.append(
-                    _make_frame(
-                        fields,
-                        bytes(buf[pos + MIN_HEADER_SIZE : pos + header_size]),
-                        bytes(buf[pos + header_size : frame_end]),
-                    )
-                )
+                # Slicing a memoryview copies the payload once; slicing the bytearray and
+                # then converting would copy it twice. The view must be released before
+                # the bytearray is resized.
+                with memoryview(buf) as view:
+                    extra = bytes(view[pos + MIN_HEADER_SIZE : pos + header_size])
+                    payload = bytes(view[pos + header_size : frame_end])
+                out.append(_make_frame(fields, extra, payload))
                 self.frames += 1
                 self._synced = True
                 self._fields = None
