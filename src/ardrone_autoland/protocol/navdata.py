@@ -147,6 +147,8 @@ class NavdataOption:
 
     __slots__ = ()
     TAG: ClassVar[int]
+    # (field, struct code, shape) for the table-driven options 2..27; () for the rest.
+    LAYOUT: ClassVar[tuple[tuple[str, str, tuple[int, ...]], ...]] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,7 +211,7 @@ class Time(NavdataOption):
 # n tuples of m values. A code like "32s" with shape () is a bytes field.
 _Field = tuple[str, str, tuple[int, ...]]
 
-_T = TypeVar("_T")
+_T = TypeVar("_T", bound=NavdataOption)
 _Opt = TypeVar("_Opt", bound=NavdataOption)
 
 
@@ -257,7 +259,7 @@ def _layout(tag: int, layout: tuple[_Field, ...]) -> Callable[[type[_T]], type[_
                 else:
                     m = shape[1]
                     kwargs[name] = tuple(tuple(chunk[j * m : (j + 1) * m]) for j in range(shape[0]))
-            return cls(**kwargs)  # type: ignore[return-value]
+            return cls(**kwargs)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
@@ -272,9 +274,9 @@ def _layout(tag: int, layout: tuple[_Field, ...]) -> Callable[[type[_T]], type[_
                         flat.extend(row)
             return st.pack(*flat)
 
-        cls.TAG = tag  # type: ignore[attr-defined]
-        cls.LAYOUT = layout  # type: ignore[attr-defined]
-        _register(_Codec(cls, st.size, parse, build))  # type: ignore[arg-type]
+        cls.TAG = tag
+        cls.LAYOUT = layout
+        _register(_Codec(cls, st.size, parse, build))
         return cls
 
     return wrap
