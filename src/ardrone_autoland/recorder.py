@@ -1,0 +1,400 @@
+"""The flight recorder: everything a landing saw and did, for replay and plots.
+
+A flight folder holds three files (the format is described in docs/recorder.md):
+
+* ``flight.jsonl``: one JSON object per line, in the order the mission runner did things,
+  each with ``kind`` and ``t_s`` (seconds on the mission's monotonic clock). The first line
+  is the ``header`` (format version, start time, the whole landing config); then
+  ``navdata``, ``detection``, ``tick`` (estimate, controller state, command and the age of
+  the data used), ``phase`` and ``event`` records.
+* ``video.mp4``: the camera stream as received (H.264 via PyAV), optionally with the
+  detected marker drawn on it.
+* ``summary.json``: the landing result, counts and timing.
+
+Replay depends on the order: the mission records each navdata sample and detection at the
+moment it hands it to the pilot, and each tick as it computes it, so feeding the records
+back in file order repeats the computation exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import enum
+import json
+import math
+import queue
+import threading
+import types
+import typing
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import structlog
+
+log = structlog.get_logger(__name__)
+
+FORMAT = "ardrone_autoland.flight"
+FORMAT_VERSION = 1
+FLIGHT_FILE = "flight.jsonl"
+VIDEO_FILE = "video.mp4"
+SUMMARY_FILE = "summary.json"
+
+
+# ------------------------------------------------------------------- values <-> JSON
+
+
+def to_jsonable(value: Any) -> Any:
+    """Dataclasses, enums, numpy arrays and tuples as plain JSON values (NaN -> null)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, enum.Enum):
+        return value.name
+    if isinstance(value, bool | str) or value is None:
+        return value
+    if isinstance(value, int | np.integer):
+        return int(value)
+    if isinstance(value, float | np.floating):
+        number = float(value)
+        return number if math.isfinite(number) else None
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return repr(value)
+
+
+def from_jsonable(tp: Any, data: Any) -> Any:
+    """Inverse of :func:`to_jsonable` for a dataclass (or other) type ``tp``."""
+    if data is None:
+        if tp is float:
+            return math.nan
+        return None
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in args if a is not type(None)]
+        for option in options:
+            try:
+                return from_jsonable(option, data)
+            except (TypeError, ValueError, KeyError):
+                continue
+        raise ValueError(f"{data!r} fits none of {tp}")
+    if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+        if not isinstance(data, dict):
+            raise TypeError(f"expected an object for {tp.__name__}, got {data!r}")
+        hints = typing.get_type_hints(tp)
+        kwargs = {
+            f.name: from_jsonable(hints[f.name], data[f.name])
+            for f in dataclasses.fields(tp)
+            if f.name in data and f.init
+        }
+        return tp(**kwargs)
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        return tp[data] if isinstance(data, str) else tp(data)
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(from_jsonable(args[0], v) for v in data)
+        if args:
+            return tuple(from_jsonable(a, v) for a, v in zip(args, data, strict=True))
+        return tuple(data)
+    if tp is float:
+        return float(data)
+    if tp is int:
+        return int(data)
+    if tp is np.ndarray or origin is np.ndarray:
+        return np.asarray(data, dtype=np.float64)
+    if isinstance(data, list):
+        # Unannotated sequences (NDArray aliases and the like): arrays of numbers.
+        return np.asarray(data, dtype=np.float64)
+    return data
+
+
+def _json_line(record: dict[str, Any]) -> str:
+    return json.dumps(to_jsonable(record), separators=(",", ":"), allow_nan=False)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def default_flight_dir(root: str | Path = "flights", now: dt.datetime | None = None) -> Path:
+    """``root/<YYYY-MM-DD_HH-MM-SS>``, unique even for two flights in one second."""
+    stamp = (now or dt.datetime.now()).strftime("%Y-%m-%d_%H-%M-%S")
+    base = Path(root) / stamp
+    candidate, n = base, 1
+    while candidate.exists():
+        n += 1
+        candidate = base.with_name(f"{stamp}_{n}")
+    return candidate
+
+
+class FlightRecorder:
+    """Writes a flight folder. Use as a context manager, or ``open()`` / ``close()``.
+
+    ``record`` is cheap and runs on the event loop (a buffered line write); video frames
+    go to a worker thread through a short queue, and frames are dropped (and counted)
+    rather than delaying the mission when the encoder falls behind.
+    """
+
+    def __init__(
+        self,
+        directory: str | Path,
+        *,
+        video: bool = True,
+        draw_detection: bool = True,
+        fps: int = 30,
+        flush_every_s: float = 0.5,
+    ) -> None:
+        self.directory = Path(directory)
+        self.video = video
+        self.draw_detection = draw_detection
+        self.fps = fps
+        self.flush_every_s = flush_every_s
+        self.records_written = 0
+        self.frames_written = 0
+        self.frames_dropped = 0
+        self._file: typing.TextIO | None = None
+        self._last_flush_s = -math.inf
+        self._video: _VideoWriter | None = None
+
+    def open(self, header: dict[str, Any] | None = None) -> FlightRecorder:
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self._file = (self.directory / FLIGHT_FILE).open("w", encoding="utf-8")
+        started = dt.datetime.now(dt.UTC).isoformat()
+        self._write(
+            {
+                "kind": "header",
+                "t_s": None,
+                "format": FORMAT,
+                "version": FORMAT_VERSION,
+                "started_utc": started,
+                **(header or {}),
+            }
+        )
+        if self.video:
+            self._video = _VideoWriter(self.directory / VIDEO_FILE, self.fps, self.draw_detection)
+        log.info("recording", directory=str(self.directory))
+        return self
+
+    def __enter__(self) -> FlightRecorder:
+        if self._file is None:
+            self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def record(self, kind: str, t_s: float | None, **fields: Any) -> None:
+        """Append one record; values may be dataclasses, enums or numpy arrays."""
+        self._write({"kind": kind, "t_s": t_s, **fields})
+        if t_s is not None and t_s - self._last_flush_s >= self.flush_every_s and self._file:
+            # A crash keeps everything up to the last flush.
+            self._file.flush()
+            self._last_flush_s = t_s
+
+    def add_frame(self, image: Any, t_s: float, observation: Any | None = None) -> None:
+        """Queue a BGR (or gray) frame for video.mp4 with the detection to draw, if any."""
+        if self._video is None:
+            return
+        if self._video.put(image, t_s, observation):
+            self.frames_written += 1
+        else:
+            self.frames_dropped += 1
+
+    def write_summary(self, summary: dict[str, Any]) -> None:
+        payload = {
+            **summary,
+            "records": self.records_written,
+            "video_frames": self.frames_written,
+            "video_frames_dropped": self.frames_dropped,
+        }
+        (self.directory / SUMMARY_FILE).write_text(
+            json.dumps(to_jsonable(payload), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+        )
+
+    def close(self) -> None:
+        if self._video is not None:
+            self._video.close()
+            self.frames_written = self._video.written
+            self._video = None
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def _write(self, record: dict[str, Any]) -> None:
+        if self._file is None:
+            raise RuntimeError("the flight recorder is not open")
+        self._file.write(_json_line(record) + "\n")
+        self.records_written += 1
+
+
+class _VideoWriter:
+    """H.264 into an MP4 in a worker thread, with pts from the receive time."""
+
+    def __init__(self, path: Path, fps: int, draw: bool) -> None:
+        self.path = path
+        self.fps = fps
+        self.draw = draw
+        self.written = 0
+        self._queue: queue.Queue[tuple[Any, float, Any] | None] = queue.Queue(maxsize=8)
+        self._thread = threading.Thread(target=self._run, name="video-recorder", daemon=True)
+        self._thread.start()
+
+    def put(self, image: Any, t_s: float, observation: Any) -> bool:
+        try:
+            self._queue.put_nowait((image, t_s, observation))
+        except queue.Full:
+            return False
+        return True
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join(timeout=10.0)
+
+    def _run(self) -> None:
+        import av
+
+        container = None
+        stream = None
+        t0_s: float | None = None
+        last_pts = -1
+        try:
+            while True:
+                item = self._queue.get()
+                if item is None:
+                    break
+                image, t_s, observation = item
+                if image.ndim == 2:
+                    import cv2
+
+                    image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+                if self.draw and observation is not None:
+                    image = draw_observation(image, observation)
+                if container is None:
+                    container = av.open(str(self.path), mode="w")
+                    stream = container.add_stream("libx264", rate=self.fps)
+                    stream.width = image.shape[1] - image.shape[1] % 2
+                    stream.height = image.shape[0] - image.shape[0] % 2
+                    stream.pix_fmt = "yuv420p"
+                    stream.codec_context.time_base = _fraction(1, 1000)
+                    stream.options = {"preset": "ultrafast", "crf": "23"}
+                    t0_s = t_s
+                assert stream is not None and t0_s is not None
+                h, w = stream.height, stream.width
+                frame = av.VideoFrame.from_ndarray(
+                    np.ascontiguousarray(image[:h, :w]), format="bgr24"
+                )
+                # Presentation times follow the receive times, so gaps (stalls) show.
+                pts = max(last_pts + 1, round((t_s - t0_s) * 1000.0))
+                frame.pts = pts
+                frame.time_base = _fraction(1, 1000)
+                last_pts = pts
+                for packet in stream.encode(frame):
+                    container.mux(packet)
+                self.written += 1
+            if container is not None and stream is not None:
+                for packet in stream.encode():
+                    container.mux(packet)
+        except Exception as exc:  # a broken video file must never break a landing
+            log.warning("video_recording_failed", error=str(exc))
+        finally:
+            if container is not None:
+                container.close()
+
+
+def _fraction(num: int, den: int) -> Any:
+    from fractions import Fraction
+
+    return Fraction(num, den)
+
+
+def draw_observation(image: Any, observation: Any) -> Any:
+    """A copy of ``image`` with the marker outline, its centre and the pose written on it."""
+    import cv2
+
+    out = image.copy()
+    corners = np.asarray(getattr(observation, "corners_px", np.zeros((0, 2))), dtype=np.float64)
+    if corners.size >= 8:
+        pts = corners.reshape(-1, 1, 2).round().astype(np.int32)
+        cv2.polylines(out, [pts], isClosed=True, color=(0, 255, 0), thickness=2)
+        # The first OpenCV corner (top left of the printed marker) marks the orientation.
+        c0 = tuple(int(v) for v in pts[0, 0])
+        cv2.circle(out, c0, 4, (0, 0, 255), -1)
+    pos = getattr(observation, "camera_position_m", None)
+    if pos is not None:
+        x, y, z = (float(v) for v in pos)
+        yaw = float(getattr(observation, "yaw_rad", 0.0))
+        text = (
+            f"x {x * 100:+.1f} y {y * 100:+.1f} z {z * 100:.1f} cm  "
+            f"yaw {math.degrees(yaw):+.1f} deg"
+        )
+        cv2.putText(out, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 0), 1, cv2.LINE_AA)
+    return out
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass(frozen=True, slots=True)
+class Flight:
+    """A recorded flight as read back: header, records in order, and the summary."""
+
+    directory: Path
+    header: dict[str, Any]
+    records: tuple[dict[str, Any], ...]
+    summary: dict[str, Any] | None
+    truncated: bool
+
+    def of_kind(self, kind: str) -> list[dict[str, Any]]:
+        return [r for r in self.records if r.get("kind") == kind]
+
+    @property
+    def video_path(self) -> Path | None:
+        path = self.directory / VIDEO_FILE
+        return path if path.exists() else None
+
+
+def iter_records(path: Path) -> Iterator[dict[str, Any]]:
+    with path.open(encoding="utf-8") as f:
+        yield from (json.loads(line) for line in f if line.strip())
+
+
+def read_flight(directory: str | Path) -> Flight:
+    """Read a flight folder. A last line cut short by a crash is skipped, not an error."""
+    d = Path(directory)
+    path = d / FLIGHT_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{d}: no {FLIGHT_FILE} here; is this a flight folder?")
+    records: list[dict[str, Any]] = []
+    truncated = False
+    with path.open(encoding="utf-8") as f:
+        lines = f.read().splitlines()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            records.append(json.loads(line))
+        except json.JSONDecodeError as exc:
+            if i == len(lines) - 1:
+                truncated = True
+                break
+            raise ValueError(f"{path}:{i + 1}: not a JSON line: {exc}") from exc
+    if not records or records[0].get("kind") != "header" or records[0].get("format") != FORMAT:
+        raise ValueError(f"{path}: not an ardrone_autoland flight log (no header line)")
+    if records[0].get("version", 0) > FORMAT_VERSION:
+        raise ValueError(
+            f"{path}: flight log version {records[0]['version']} is newer than this "
+            f"program reads ({FORMAT_VERSION})"
+        )
+    summary_path = d / SUMMARY_FILE
+    summary = (
+        json.loads(summary_path.read_text(encoding="utf-8")) if summary_path.is_file() else None
+    )
+    return Flight(d, records[0], tuple(records[1:]), summary, truncated)
