@@ -1,0 +1,407 @@
+"""ArUco marker detection (OpenCV objdetect) and the camera pose over a marker or a pad.
+
+The paper's pipeline (adaptive threshold, Suzuki contours, quadrilaterals, perspective
+removal, Otsu, code and rotation, sub-pixel corners) is what ``cv2.aruco.ArucoDetector``
+does; the differences that matter for accuracy are here: sub-pixel corner refinement is
+switched on (OpenCV's default, none, leaves the corners on the dark side of the edge, which
+shrinks the marker and inflates the height), the pose comes from IPPE_SQUARE with its
+two-fold ambiguity resolved, and with the IMU attitude the tilt is fixed and only position
+and yaw are solved.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+import structlog
+from numpy.typing import NDArray
+
+from ardrone_autoland.vision.camera import CameraModel
+from ardrone_autoland.vision.pose import (
+    CameraPose,
+    choose_pose,
+    marker_object_points,
+    project_points,
+    refine_pose,
+    reprojection_error_px,
+    solve_epnp,
+    solve_ippe_square,
+    solve_planar,
+    solve_with_attitude,
+)
+
+log = structlog.get_logger(__name__)
+
+FloatArray = NDArray[np.float64]
+PoseMethod = Literal["ippe_square", "epnp"]
+
+
+def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
+    """An OpenCV predefined dictionary by name: ``ARUCO_ORIGINAL``, ``4X4_50``,
+    ``DICT_6X6_250``, ``APRILTAG_36h11``, ... (case-insensitive, ``DICT_`` optional)."""
+    key = name.strip().upper()
+    if not key.startswith("DICT_"):
+        key = "DICT_" + key
+    value = getattr(cv2.aruco, key, None)
+    if not isinstance(value, int):
+        known = sorted(n[5:] for n in dir(cv2.aruco) if n.startswith("DICT_") and n == n.upper())
+        raise ValueError(f"unknown ArUco dictionary {name!r}; known: {', '.join(known)}")
+    return cv2.aruco.getPredefinedDictionary(value)
+
+
+def marker_bits(dictionary: str, marker_id: int) -> NDArray[np.uint8]:
+    """The marker's cells including its one-cell black border: 1 = white, 0 = black."""
+    d = aruco_dictionary(dictionary)
+    if not 0 <= marker_id < d.bytesList.shape[0]:
+        raise ValueError(
+            f"marker id {marker_id} not in {dictionary} (0..{d.bytesList.shape[0] - 1})"
+        )
+    cells = d.markerSize + 2
+    img = cv2.aruco.generateImageMarker(d, marker_id, cells, borderBits=1)
+    return (np.asarray(img) > 127).astype(np.uint8)
+
+
+# ------------------------------------------------------------------------------ pad
+
+
+@dataclass(frozen=True, slots=True)
+class PadMarker:
+    """One marker of a pad: its id, its side (black border included) and its centre."""
+
+    marker_id: int
+    size_m: float
+    center_xy_m: tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class LandingPad:
+    """Several coplanar markers with a known layout, reported as one pose.
+
+    The pad frame is the frame of its first (main) marker: origin at its centre, axes along
+    its axes. All markers share the orientation of the main one.
+    """
+
+    markers: tuple[PadMarker, ...]
+
+    @classmethod
+    def default(
+        cls,
+        main_id: int = 7,
+        main_size_m: float = 0.13,
+        small_size_m: float = 0.03,
+        gap_m: float = 0.01,
+        first_small_id: int = 100,
+    ) -> LandingPad:
+        """The main marker ringed by 8 small ones (ids ``first_small_id`` .. +7).
+
+        Below ~0.25 m the 13 cm marker no longer fits the 640x360 bottom image; the small
+        markers 1 cm outside its edge stay in view down to about 0.2 m.
+        """
+        offset = main_size_m / 2 + gap_m + small_size_m / 2
+        ring = [(-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0)]
+        small = tuple(
+            PadMarker(first_small_id + i, small_size_m, (dx * offset, dy * offset))
+            for i, (dx, dy) in enumerate(ring)
+        )
+        return cls((PadMarker(main_id, main_size_m, (0.0, 0.0)), *small))
+
+    @property
+    def main(self) -> PadMarker:
+        return self.markers[0]
+
+    @property
+    def ids(self) -> tuple[int, ...]:
+        return tuple(m.marker_id for m in self.markers)
+
+    def marker(self, marker_id: int) -> PadMarker | None:
+        for m in self.markers:
+            if m.marker_id == marker_id:
+                return m
+        return None
+
+    def extent_m(self) -> tuple[float, float, float, float]:
+        """``(x_min, x_max, y_min, y_max)`` of the markers (without quiet zone)."""
+        xs = [m.center_xy_m[0] + s * m.size_m / 2 for m in self.markers for s in (-1, 1)]
+        ys = [m.center_xy_m[1] + s * m.size_m / 2 for m in self.markers for s in (-1, 1)]
+        return min(xs), max(xs), min(ys), max(ys)
+
+
+# ----------------------------------------------------------------------- observation
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class MarkerObservation:
+    """One marker (or pad) seen in one image, with the camera pose over it.
+
+    ``camera_position_m`` is the camera centre in the marker frame (the paper's eq. 17):
+    x, y in the marker plane along the marker's axes, z the height above it. ``yaw_rad``,
+    ``roll_rad`` and ``pitch_rad`` are the camera angles of
+    :func:`ardrone_autoland.geometry.camera_rotation_world` (eq. 18). ``quality`` is in
+    [0, 1]; ``reliable`` is False when the reprojection error or the marker size makes the
+    pose doubtful. ``marker_ids`` lists the pad markers that were used.
+    """
+
+    marker_id: int
+    corners_px: FloatArray
+    camera_position_m: tuple[float, float, float]
+    yaw_rad: float
+    roll_rad: float
+    pitch_rad: float
+    reprojection_error_px: float
+    size_px: float
+    quality: float
+    reliable: bool = True
+    r_world_cam: FloatArray = field(default_factory=lambda: np.eye(3))
+    marker_ids: tuple[int, ...] = ()
+    attitude_fixed: bool = False
+
+    @property
+    def height_m(self) -> float:
+        return self.camera_position_m[2]
+
+
+def _polygon_size_px(corners: FloatArray) -> float:
+    """Side of the square with the same area as the quadrilateral."""
+    x, y = corners[:, 0], corners[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    return math.sqrt(area)
+
+
+class MarkerDetector:
+    """Detect markers and compute the camera pose over them.
+
+    The detector remembers the last accepted rotation per marker to resolve the IPPE
+    ambiguity in the next frame (call :meth:`reset` between unrelated images); apart from
+    that, ``detect`` is a pure function of the image and the attitude.
+    """
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        *,
+        marker_size_m: float = 0.13,
+        dictionary: str = "ARUCO_ORIGINAL",
+        marker_id: int | None = None,
+        pad: LandingPad | None = None,
+        method: PoseMethod = "ippe_square",
+        max_reprojection_error_px: float = 1.5,
+        reject_reprojection_error_px: float = 5.0,
+        min_size_px: float = 20.0,
+        corner_refinement_win_px: int = 5,
+    ) -> None:
+        if marker_size_m <= 0:
+            raise ValueError("marker_size_m must be positive")
+        if method not in ("ippe_square", "epnp"):
+            raise ValueError(f"unknown pose method {method!r}")
+        self.camera = camera
+        self.marker_size_m = marker_size_m
+        self.dictionary_name = dictionary
+        self.marker_id = marker_id
+        self.pad = pad
+        self.method: PoseMethod = method
+        self.max_reprojection_error_px = max_reprojection_error_px
+        self.reject_reprojection_error_px = reject_reprojection_error_px
+        self.min_size_px = min_size_px
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        params.cornerRefinementWinSize = corner_refinement_win_px
+        params.cornerRefinementMinAccuracy = 0.01
+        params.cornerRefinementMaxIterations = 50
+        self._aruco = cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), params)
+        self._previous: dict[int, FloatArray] = {}
+        self._scaled: dict[tuple[int, int], CameraModel] = {}
+
+    def reset(self) -> None:
+        """Forget the previous poses (used only to resolve the planar ambiguity)."""
+        self._previous.clear()
+
+    def _camera_for(self, image: NDArray[np.uint8]) -> CameraModel:
+        h, w = image.shape[:2]
+        if (w, h) == self.camera.size_px:
+            return self.camera
+        if (w, h) not in self._scaled:
+            self._scaled[(w, h)] = self.camera.scaled(w, h)
+        return self._scaled[(w, h)]
+
+    def detect_corners(self, image: NDArray[np.uint8]) -> list[tuple[int, FloatArray]]:
+        """``(id, corners 4x2)`` of every decoded marker, sub-pixel refined."""
+        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+        corners, ids, _rejected = self._aruco.detectMarkers(gray)
+        if ids is None:
+            return []
+        return [
+            (int(i), np.asarray(c, dtype=np.float64).reshape(4, 2))
+            for i, c in zip(np.asarray(ids).ravel(), corners, strict=True)
+        ]
+
+    def detect(
+        self, image: NDArray[np.uint8], *, attitude_rad: tuple[float, float] | None = None
+    ) -> list[MarkerObservation]:
+        """Markers in ``image`` (grayscale or BGR) with the camera pose over each.
+
+        ``attitude_rad = (roll, pitch)`` of the camera (see
+        :func:`ardrone_autoland.geometry.camera_tilt_from_navdata`) fixes the tilt; then
+        only position and yaw are solved. With a pad configured, one observation for the
+        whole pad is returned (``marker_id`` = the main marker's id).
+        """
+        camera = self._camera_for(image)
+        found = self.detect_corners(image)
+        if self.pad is not None:
+            obs = self._detect_pad(found, camera, image.shape, attitude_rad)
+            return [] if obs is None else [obs]
+        out: list[MarkerObservation] = []
+        for marker_id, corners in found:
+            if self.marker_id is not None and marker_id != self.marker_id:
+                continue
+            obj = marker_object_points(self.marker_size_m)
+            pose = self._solve(marker_id, obj, corners, camera, attitude_rad, square=True)
+            if pose is None:
+                continue
+            obs = self._observation(
+                marker_id, corners, pose, camera, image.shape, attitude_rad, (marker_id,)
+            )
+            if obs is not None:
+                out.append(obs)
+        return out
+
+    def _solve(
+        self,
+        key: int,
+        obj: FloatArray,
+        corners: FloatArray,
+        camera: CameraModel,
+        attitude_rad: tuple[float, float] | None,
+        *,
+        square: bool,
+    ) -> CameraPose | None:
+        if self.method == "epnp":
+            return solve_epnp(obj, corners, camera)
+        if attitude_rad is not None:
+            return solve_with_attitude(obj, corners, camera, attitude_rad[0], attitude_rad[1])
+        candidates = (
+            solve_ippe_square(corners, camera, self.marker_size_m)
+            if square
+            else solve_planar(obj, corners, camera)
+        )
+        pose = choose_pose(candidates, previous_r_world_cam=self._previous.get(key))
+        if pose is not None and not square:
+            pose = refine_pose(obj, corners, camera, pose)
+        if pose is not None:
+            self._previous[key] = pose.r_world_cam
+        return pose
+
+    def _observation(
+        self,
+        marker_id: int,
+        corners: FloatArray,
+        pose: CameraPose,
+        camera: CameraModel,
+        shape: tuple[int, ...],
+        attitude_rad: tuple[float, float] | None,
+        ids: tuple[int, ...],
+        size_px: float | None = None,
+    ) -> MarkerObservation | None:
+        err = pose.reprojection_error_px
+        if not math.isfinite(err) or err > self.reject_reprojection_error_px:
+            log.debug("marker_pose_rejected", marker_id=marker_id, reprojection_error_px=err)
+            return None
+        size = _polygon_size_px(corners) if size_px is None else size_px
+        yaw, roll, pitch = pose.angles_rad
+        if attitude_rad is not None:
+            roll, pitch = attitude_rad  # exactly what was imposed, not the round trip
+        h, w = shape[:2]
+        margin = float(
+            np.min(
+                np.concatenate(
+                    [corners[:, 0], corners[:, 1], w - 1 - corners[:, 0], h - 1 - corners[:, 1]]
+                )
+            )
+        )
+        # Quality: small markers, large residuals and corners hugging the border all make
+        # the pose less trustworthy; each factor is 1 for a good view.
+        quality = (
+            min(1.0, size / (3.0 * self.min_size_px))
+            * math.exp(-((err / self.max_reprojection_error_px) ** 2) / 2.0)
+            * min(1.0, max(0.0, margin) / 10.0 + 0.5)
+        )
+        reliable = err <= self.max_reprojection_error_px and size >= self.min_size_px
+        c = pose.position_m
+        return MarkerObservation(
+            marker_id=marker_id,
+            corners_px=corners,
+            camera_position_m=(float(c[0]), float(c[1]), float(c[2])),
+            yaw_rad=float(yaw),
+            roll_rad=float(roll),
+            pitch_rad=float(pitch),
+            reprojection_error_px=float(err),
+            size_px=float(size),
+            quality=float(min(1.0, quality)),
+            reliable=bool(reliable),
+            r_world_cam=pose.r_world_cam,
+            marker_ids=ids,
+            attitude_fixed=attitude_rad is not None and self.method != "epnp",
+        )
+
+    def _detect_pad(
+        self,
+        found: Sequence[tuple[int, FloatArray]],
+        camera: CameraModel,
+        shape: tuple[int, ...],
+        attitude_rad: tuple[float, float] | None,
+    ) -> MarkerObservation | None:
+        assert self.pad is not None
+        objs: list[FloatArray] = []
+        imgs: list[FloatArray] = []
+        ids: list[int] = []
+        best: tuple[float, CameraPose] | None = None
+        for marker_id, corners in found:
+            pm = self.pad.marker(marker_id)
+            if pm is None or marker_id in ids:
+                continue
+            obj = marker_object_points(pm.size_m, pm.center_xy_m)
+            # Each marker alone first: its IPPE pose (shifted to the pad frame) seeds the
+            # joint solve, and a marker that disagrees with its own corners is dropped.
+            cands = solve_planar(obj, corners, camera)
+            if not cands or cands[0].reprojection_error_px > self.reject_reprojection_error_px:
+                continue
+            objs.append(obj)
+            imgs.append(corners)
+            ids.append(marker_id)
+            size = _polygon_size_px(corners)
+            if best is None or size > best[0]:
+                chosen = choose_pose(
+                    cands,
+                    attitude_rad=attitude_rad,
+                    previous_r_world_cam=self._previous.get(self.pad.main.marker_id),
+                )
+                if chosen is not None:
+                    best = (size, chosen)
+        if not ids or best is None:
+            return None
+        obj_all = np.vstack(objs)
+        img_all = np.vstack(imgs)
+        pose: CameraPose | None
+        if self.method == "epnp":
+            pose = solve_epnp(obj_all, img_all, camera)
+        elif attitude_rad is not None:
+            pose = solve_with_attitude(obj_all, img_all, camera, attitude_rad[0], attitude_rad[1])
+        else:
+            pose = refine_pose(obj_all, img_all, camera, best[1])
+            self._previous[self.pad.main.marker_id] = pose.r_world_cam
+        if pose is None:
+            return None
+        main = self.pad.main
+        main_obj = marker_object_points(main.size_m, main.center_xy_m)
+        main_px = project_points(main_obj, camera, pose.r_world_cam, pose.position_m)
+        err = reprojection_error_px(obj_all, img_all, camera, pose.r_world_cam, pose.position_m)
+        pose = CameraPose(pose.r_world_cam, pose.position_m, err)
+        # Size: the largest marker seen, since that limits the corner precision.
+        size_px = max(_polygon_size_px(c) for c in imgs)
+        return self._observation(
+            main.marker_id, main_px, pose, camera, shape, attitude_rad, tuple(ids), size_px
+        )

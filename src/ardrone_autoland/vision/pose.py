@@ -1,0 +1,325 @@
+"""Camera pose in the marker frame from the image of planar points (marker corners).
+
+Three solvers, all returning the camera-to-world rotation and the camera centre in the
+marker (world) frame (:mod:`ardrone_autoland.geometry` defines the frames and angles):
+
+* :func:`solve_ippe_square`: OpenCV's ``SOLVEPNP_IPPE_SQUARE`` through ``solvePnPGeneric``,
+  which returns *both* poses of the planar ambiguity; :func:`choose_pose` picks one.
+* :func:`solve_epnp`: the paper's EPnP, kept for comparison. With four coplanar points
+  OpenCV's EPnP is badly conditioned (errors of metres at some poses).
+* :func:`solve_with_attitude`: roll and pitch fixed to the IMU's; position and yaw solved
+  in closed form (a 2-D similarity between the tilt-compensated ground-plane bearings and
+  the known points), then refined by Gauss-Newton on the image residuals.
+
+The paper's eq. 17 (camera position) and eq. 18 (angles) correspond to
+``position_m = -R^T t`` and :func:`~ardrone_autoland.geometry.camera_angles_from_rotation`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ardrone_autoland.geometry import camera_angles_from_rotation, camera_rotation_world
+from ardrone_autoland.vision.camera import CameraModel
+
+FloatArray = NDArray[np.float64]
+
+# OpenCV's ArUco corner order (top-left, top-right, bottom-right, bottom-left of the
+# printed marker) in marker coordinates with x right and y up, for a unit square. This is
+# the order SOLVEPNP_IPPE_SQUARE requires.
+UNIT_SQUARE = np.array(
+    [[-0.5, 0.5, 0.0], [0.5, 0.5, 0.0], [0.5, -0.5, 0.0], [-0.5, -0.5, 0.0]], dtype=np.float64
+)
+
+
+def marker_object_points(
+    size_m: float, center_xy_m: tuple[float, float] = (0.0, 0.0)
+) -> FloatArray:
+    """The four corners of a square marker (4x3, OpenCV order) in the marker/pad frame."""
+    pts = UNIT_SQUARE * size_m
+    pts[:, 0] += center_xy_m[0]
+    pts[:, 1] += center_xy_m[1]
+    return pts
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CameraPose:
+    """A camera pose in the marker frame: ``r_world_cam`` (3x3) and the camera centre."""
+
+    r_world_cam: FloatArray
+    position_m: FloatArray
+    reprojection_error_px: float
+
+    @property
+    def angles_rad(self) -> tuple[float, float, float]:
+        """``(yaw, roll, pitch)`` in the convention of :mod:`ardrone_autoland.geometry`."""
+        return camera_angles_from_rotation(self.r_world_cam)
+
+    @property
+    def optical_axis_world(self) -> FloatArray:
+        return self.r_world_cam[:, 2]
+
+
+def pose_from_rvec_tvec(rvec: ArrayLike, tvec: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """OpenCV's marker-to-camera ``(rvec, tvec)`` -> ``(r_world_cam, camera centre)``."""
+    r_cw, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
+    r_cam_world = np.asarray(r_cw, dtype=np.float64)
+    t = np.asarray(tvec, dtype=np.float64).reshape(3)
+    return r_cam_world.T, -r_cam_world.T @ t
+
+
+def rvec_tvec_from_pose(
+    r_world_cam: FloatArray, position_m: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Inverse of :func:`pose_from_rvec_tvec`."""
+    r_cam_world = np.asarray(r_world_cam, dtype=np.float64).T
+    rvec, _ = cv2.Rodrigues(r_cam_world)
+    tvec = -r_cam_world @ np.asarray(position_m, dtype=np.float64).reshape(3)
+    return np.asarray(rvec, dtype=np.float64).reshape(3), tvec
+
+
+def project_points(
+    object_points: FloatArray, camera: CameraModel, r_world_cam: FloatArray, position_m: FloatArray
+) -> FloatArray:
+    """Image points (Nx2, with the camera's distortion) of world points."""
+    rvec, tvec = rvec_tvec_from_pose(r_world_cam, position_m)
+    pts, _ = cv2.projectPoints(
+        np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3),
+        rvec,
+        tvec,
+        camera.matrix,
+        camera.dist_coeffs,
+    )
+    return np.asarray(pts.reshape(-1, 2), dtype=np.float64)
+
+
+def reprojection_error_px(
+    object_points: FloatArray,
+    image_points: FloatArray,
+    camera: CameraModel,
+    r_world_cam: FloatArray,
+    position_m: FloatArray,
+) -> float:
+    """RMS distance in pixels between ``image_points`` and the projected object points."""
+    proj = project_points(object_points, camera, r_world_cam, position_m)
+    diff = proj - np.asarray(image_points, dtype=np.float64).reshape(-1, 2)
+    return float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))))
+
+
+def _valid(r: FloatArray, c: FloatArray) -> bool:
+    # The camera must be above the marker plane and the numbers finite.
+    return bool(np.all(np.isfinite(r)) and np.all(np.isfinite(c)) and c[2] > 0.0)
+
+
+def solve_ippe_square(
+    corners_px: FloatArray, camera: CameraModel, size_m: float
+) -> list[CameraPose]:
+    """Both IPPE_SQUARE solutions (best reprojection error first), invalid ones dropped."""
+    obj = UNIT_SQUARE * size_m
+    img = np.asarray(corners_px, dtype=np.float64).reshape(4, 1, 2)
+    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+        obj, img, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE
+    )
+    poses: list[CameraPose] = []
+    for i in range(int(n)):
+        r, c = pose_from_rvec_tvec(rvecs[i], tvecs[i])
+        if _valid(r, c):
+            poses.append(CameraPose(r, c, float(np.asarray(errs).ravel()[i])))
+    poses.sort(key=lambda p: p.reprojection_error_px)
+    return poses
+
+
+def solve_planar(
+    object_points: FloatArray, image_points: FloatArray, camera: CameraModel
+) -> list[CameraPose]:
+    """Both IPPE solutions for any set of >= 4 coplanar points (z = 0), e.g. a marker pad."""
+    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+        obj, img, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE
+    )
+    poses = []
+    for i in range(int(n)):
+        r, c = pose_from_rvec_tvec(rvecs[i], tvecs[i])
+        if _valid(r, c):
+            poses.append(CameraPose(r, c, float(np.asarray(errs).ravel()[i])))
+    poses.sort(key=lambda p: p.reprojection_error_px)
+    return poses
+
+
+def refine_pose(
+    object_points: FloatArray, image_points: FloatArray, camera: CameraModel, pose: CameraPose
+) -> CameraPose:
+    """Levenberg-Marquardt refinement of a full 6-DoF pose on all points."""
+    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+    rvec, tvec = rvec_tvec_from_pose(pose.r_world_cam, pose.position_m)
+    rvec_out, tvec_out = cv2.solvePnPRefineLM(
+        obj, img, camera.matrix, camera.dist_coeffs, rvec.reshape(3, 1), tvec.reshape(3, 1)
+    )
+    r, c = pose_from_rvec_tvec(rvec_out, tvec_out)
+    if not _valid(r, c):
+        return pose
+    err = reprojection_error_px(object_points, image_points, camera, r, c)
+    return CameraPose(r, c, err)
+
+
+def solve_epnp(
+    object_points: FloatArray, image_points: FloatArray, camera: CameraModel
+) -> CameraPose | None:
+    """The paper's EPnP (``SOLVEPNP_EPNP``), no refinement; ``None`` if it fails."""
+    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+    try:
+        ok, rvec, tvec = cv2.solvePnP(
+            obj, img, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_EPNP
+        )
+    except cv2.error:
+        return None
+    if not ok:
+        return None
+    r, c = pose_from_rvec_tvec(rvec, tvec)
+    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(c))):
+        return None
+    return CameraPose(r, c, reprojection_error_px(object_points, image_points, camera, r, c))
+
+
+def rotation_angle_rad(a: FloatArray, b: FloatArray) -> float:
+    """The angle of the rotation taking ``a`` to ``b``."""
+    cos = (float(np.trace(np.asarray(a).T @ np.asarray(b))) - 1.0) / 2.0
+    return math.acos(max(-1.0, min(1.0, cos)))
+
+
+def _axis_angle_rad(u: FloatArray, v: FloatArray) -> float:
+    cos = float(np.dot(u, v)) / (float(np.linalg.norm(u)) * float(np.linalg.norm(v)))
+    return math.acos(max(-1.0, min(1.0, cos)))
+
+
+DOWN_AXIS = np.array([0.0, 0.0, -1.0])
+
+
+def choose_pose(
+    candidates: Sequence[CameraPose],
+    *,
+    attitude_rad: tuple[float, float] | None = None,
+    previous_r_world_cam: FloatArray | None = None,
+    clear_ratio: float = 4.0,
+) -> CameraPose | None:
+    """Resolve the planar two-fold ambiguity.
+
+    The two IPPE poses reproject almost equally well when the marker is small or seen
+    head-on (a downward camera over a flat marker), and then their tilts differ by a mirror
+    about the line of sight. In order of trust: the IMU attitude (closest optical axis);
+    the data, when one solution reprojects ``clear_ratio`` times worse; the previous pose;
+    and last the prior that a hovering drone is nearly level.
+    """
+    if not candidates:
+        return None
+    if len(candidates) == 1:
+        return candidates[0]
+    if attitude_rad is not None:
+        # Compare tilts only (the IMU gives no yaw here): the world's down direction seen in
+        # each camera frame, R^T (0, 0, -1), does not depend on yaw.
+        down_cam_imu = camera_rotation_world(0.0, *attitude_rad).T @ DOWN_AXIS
+        return min(
+            candidates,
+            key=lambda p: _axis_angle_rad(p.r_world_cam.T @ DOWN_AXIS, down_cam_imu),
+        )
+    best, second = candidates[0], candidates[1]
+    if second.reprojection_error_px > clear_ratio * max(best.reprojection_error_px, 0.05):
+        return best
+    if previous_r_world_cam is not None:
+        return min(
+            candidates, key=lambda p: rotation_angle_rad(p.r_world_cam, previous_r_world_cam)
+        )
+    return min(candidates, key=lambda p: _axis_angle_rad(p.optical_axis_world, DOWN_AXIS))
+
+
+def normalized_points(image_points: FloatArray, camera: CameraModel) -> FloatArray:
+    """Undistorted normalised image coordinates (Nx2): ``K^-1 [u v 1]`` without distortion."""
+    pts = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+    if camera.has_distortion:
+        out = cv2.undistortPoints(pts, camera.matrix, camera.dist_coeffs)
+        return np.asarray(out.reshape(-1, 2), dtype=np.float64)
+    p = pts.reshape(-1, 2)
+    return np.column_stack(
+        [(p[:, 0] - camera.cx_px) / camera.fx_px, (p[:, 1] - camera.cy_px) / camera.fy_px]
+    )
+
+
+def solve_with_attitude(
+    object_points: FloatArray,
+    image_points: FloatArray,
+    camera: CameraModel,
+    roll_rad: float,
+    pitch_rad: float,
+    *,
+    iterations: int = 3,
+) -> CameraPose | None:
+    """Camera position and yaw with roll and pitch fixed to the IMU's.
+
+    With the tilt ``T = D Rx(pitch) Ry(roll)`` known, each bearing ``b`` rotated to
+    ``w = T b`` differs from the world bearing only by ``Rz(yaw)``. Intersecting it with
+    the marker plane from unit height gives ``g = -w_xy / w_z``, and every planar point
+    satisfies ``P_xy = C_xy + h Rz(yaw) g``: a 2-D similarity whose scale is the height,
+    linear in ``(h cos yaw, h sin yaw, C_x, C_y)``. That least-squares solution weights
+    the points by ground distance, so a few Gauss-Newton steps on the image residuals
+    finish the job. Returns ``None`` if a point lies above the horizon.
+    """
+    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 3)
+    n = normalized_points(image_points, camera)
+    if obj.shape[0] < 2 or obj.shape[0] != n.shape[0]:
+        return None
+    tilt = camera_rotation_world(0.0, roll_rad, pitch_rad)
+    bearings = np.column_stack([n, np.ones(len(n))])
+    w = bearings @ tilt.T
+    if np.any(w[:, 2] > -1e-6):
+        return None
+    g = -w[:, :2] / w[:, 2:3]
+    m = len(g)
+    a = np.zeros((2 * m, 4))
+    a[0::2, 0], a[0::2, 1], a[0::2, 2] = g[:, 0], -g[:, 1], 1.0
+    a[1::2, 0], a[1::2, 1], a[1::2, 3] = g[:, 1], g[:, 0], 1.0
+    rhs = obj[:, :2].reshape(-1)
+    sol, *_ = np.linalg.lstsq(a, rhs, rcond=None)
+    params = np.array(
+        [sol[2], sol[3], math.hypot(sol[0], sol[1]), math.atan2(sol[1], sol[0])], dtype=np.float64
+    )
+    if params[2] <= 0.0:
+        return None
+    scale = np.array([camera.fx_px, camera.fy_px])
+
+    def residuals(p: FloatArray) -> FloatArray:
+        # Camera-frame points for each parameter row (batch, m, 3) -> residuals (batch, 2m).
+        c, s = np.cos(p[:, 3]), np.sin(p[:, 3])
+        rz = np.zeros((len(p), 3, 3))
+        rz[:, 0, 0], rz[:, 0, 1], rz[:, 1, 0], rz[:, 1, 1], rz[:, 2, 2] = c, -s, s, c, 1.0
+        r = rz @ tilt  # world <- cam
+        centre = np.column_stack([p[:, 0], p[:, 1], p[:, 2]])
+        d = obj[None, :, :] - centre[:, None, :]
+        q = np.einsum("bji,bmj->bmi", r, d)  # R^T d
+        proj = q[:, :, :2] / q[:, :, 2:3]
+        return ((proj - n[None]) * scale).reshape(len(p), -1)
+
+    steps = np.diag([1e-6, 1e-6, 1e-6, 1e-6])
+    for _ in range(iterations):
+        batch = np.vstack([params, params + steps])
+        res = residuals(batch)
+        r0 = res[0]
+        jac = ((res[1:] - r0) / 1e-6).T
+        delta, *_ = np.linalg.lstsq(jac, -r0, rcond=None)
+        params = params + delta
+        if float(np.max(np.abs(delta))) < 1e-9:
+            break
+    if not (np.all(np.isfinite(params)) and params[2] > 0.0):
+        return None
+    r_world_cam = camera_rotation_world(float(params[3]), roll_rad, pitch_rad)
+    centre = np.array([params[0], params[1], params[2]])
+    err = reprojection_error_px(obj, image_points, camera, r_world_cam, centre)
+    return CameraPose(r_world_cam, centre, err)

@@ -1,0 +1,217 @@
+"""Rendered bottom-camera images of a marker (or pad) at a known pose, for tests and benches.
+
+A plane-to-image homography warps a high-resolution marker texture (with its white quiet
+zone) onto a textured floor, rendered ``supersample`` times larger and averaged down so
+edges are anti-aliased like a real sensor's; then optional lens blur, sensor noise and an
+H.264 round trip (PyAV libx264, as the drone compresses its stream). Pixel centres follow
+OpenCV (pixel (0, 0) centred at (0, 0)), so the rendered corners are where
+``cv2.projectPoints`` puts them, to a small fraction of a pixel.
+
+This is ground truth for vision tests; the fake drone has its own renderer in ``sim``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from ardrone_autoland.geometry import camera_rotation_world
+from ardrone_autoland.vision.camera import CameraModel
+from ardrone_autoland.vision.markers import LandingPad, marker_bits
+
+FloatArray = NDArray[np.float64]
+Image = NDArray[np.uint8]
+
+
+@dataclass(frozen=True, slots=True)
+class RenderEffects:
+    """Image degradations: Gaussian blur sigma and noise sigma, in output pixels / levels."""
+
+    blur_sigma_px: float = 0.0
+    noise_sigma: float = 0.0
+    h264: bool = False
+
+
+def _texture(bits: NDArray[np.uint8], px_per_cell: int, quiet_cells: float) -> Image:
+    cells = bits.shape[0]
+    q = round(quiet_cells * px_per_cell)
+    body = np.kron(bits * 255, np.ones((px_per_cell, px_per_cell), dtype=np.uint8))
+    tex = np.full((cells * px_per_cell + 2 * q,) * 2, 255, dtype=np.uint8)
+    tex[q : q + body.shape[0], q : q + body.shape[1]] = body
+    return tex
+
+
+def _floor_texture(rng: np.random.Generator, size_px: int) -> Image:
+    # Blobs of several scales: a concrete-like floor with no straight edges, so nothing in
+    # it looks like a marker but the detector still sees clutter.
+    acc = np.zeros((size_px, size_px), dtype=np.float32)
+    for scale, weight in ((8, 40.0), (32, 25.0), (128, 15.0)):
+        n = max(2, size_px // scale)
+        small = rng.normal(0.0, 1.0, (n, n)).astype(np.float32)
+        up = cv2.resize(small, (size_px, size_px), interpolation=cv2.INTER_CUBIC)
+        acc += weight * np.asarray(up, dtype=np.float32)
+    return np.clip(110.0 + acc, 0, 255).astype(np.uint8)
+
+
+class SyntheticCamera:
+    """Renders views of a marker (or a pad) on a floor for a given camera pose."""
+
+    def __init__(
+        self,
+        camera: CameraModel,
+        *,
+        marker_id: int = 7,
+        marker_size_m: float = 0.13,
+        dictionary: str = "ARUCO_ORIGINAL",
+        pad: LandingPad | None = None,
+        supersample: int = 2,
+        floor_size_m: float = 4.0,
+        seed: int = 0,
+        px_per_cell: int = 48,
+    ) -> None:
+        self.camera = camera
+        self.supersample = supersample
+        rng = np.random.default_rng(seed)
+        self._floor = _floor_texture(rng, 1024)
+        self._floor_size_m = floor_size_m
+        markers = (
+            [(m.marker_id, m.size_m, m.center_xy_m) for m in pad.markers]
+            if pad is not None
+            else [(marker_id, marker_size_m, (0.0, 0.0))]
+        )
+        # (texture, metres per texel, top-left texel centre in world)
+        self._markers: list[tuple[Image, float, tuple[float, float]]] = []
+        for mid, size, (cx, cy) in markers:
+            bits = marker_bits(dictionary, mid)
+            cells = bits.shape[0]
+            # Quiet zone: one cell for pad markers (they sit on the pad's white sheet).
+            tex = _texture(bits, px_per_cell, 1.0)
+            m_per_texel = size / (cells * px_per_cell)
+            half = tex.shape[0] * m_per_texel / 2
+            self._markers.append((tex, m_per_texel, (cx - half, cy + half)))
+        self._h264: _H264RoundTrip | None = None
+
+    def _homography(
+        self,
+        k: FloatArray,
+        r_world_cam: FloatArray,
+        position_m: FloatArray,
+        m_per_texel: float,
+        top_left_m: tuple[float, float],
+    ) -> FloatArray:
+        r_cw = np.asarray(r_world_cam).T
+        t = -r_cw @ np.asarray(position_m, dtype=np.float64)
+        plane = np.column_stack([r_cw[:, 0], r_cw[:, 1], t])
+        x0, y1 = top_left_m
+        a = np.array(
+            [
+                [m_per_texel, 0.0, x0 + 0.5 * m_per_texel],
+                [0.0, -m_per_texel, y1 - 0.5 * m_per_texel],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+        return k @ plane @ a
+
+    def render(
+        self,
+        r_world_cam: FloatArray,
+        position_m: FloatArray | tuple[float, float, float],
+        *,
+        effects: RenderEffects | None = None,
+        rng: np.random.Generator | None = None,
+        with_marker: bool = True,
+    ) -> Image:
+        """A BGR image of the scene seen from the camera at ``position_m`` (marker frame)."""
+        cam = self.camera
+        s = self.supersample
+        k = cam.matrix.copy()
+        k[0, 0] *= s
+        k[1, 1] *= s
+        k[0, 2] = (cam.cx_px + 0.5) * s - 0.5
+        k[1, 2] = (cam.cy_px + 0.5) * s - 0.5
+        size = (cam.width_px * s, cam.height_px * s)
+        pos = np.asarray(position_m, dtype=np.float64)
+        floor_px = self._floor.shape[0]
+        m_per_floor_texel = self._floor_size_m / floor_px
+        half = self._floor_size_m / 2
+        h_floor = self._homography(k, r_world_cam, pos, m_per_floor_texel, (-half, half))
+        out = cv2.warpPerspective(
+            self._floor, h_floor, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
+        )
+        if with_marker:
+            for tex, m_per_texel, top_left in self._markers:
+                h = self._homography(k, r_world_cam, pos, m_per_texel, top_left)
+                cv2.warpPerspective(
+                    tex,
+                    h,
+                    size,
+                    dst=out,
+                    flags=cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_TRANSPARENT,
+                )
+        if s > 1:
+            out = cv2.resize(out, cam.size_px, interpolation=cv2.INTER_AREA)
+        img: NDArray[np.float32] = np.asarray(out, dtype=np.float32)
+        fx = effects or RenderEffects()
+        if fx.blur_sigma_px > 0:
+            img = np.asarray(cv2.GaussianBlur(img, (0, 0), fx.blur_sigma_px), dtype=np.float32)
+        if fx.noise_sigma > 0:
+            gen = rng if rng is not None else np.random.default_rng()
+            img = img + gen.normal(0.0, fx.noise_sigma, img.shape).astype(np.float32)
+        gray = np.clip(img + 0.5, 0, 255).astype(np.uint8)
+        bgr = np.asarray(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
+        if fx.h264:
+            if self._h264 is None:
+                self._h264 = _H264RoundTrip(cam.width_px, cam.height_px)
+            bgr = self._h264(bgr)
+        return bgr
+
+    def render_at(
+        self,
+        position_m: tuple[float, float, float],
+        yaw_rad: float = 0.0,
+        roll_rad: float = 0.0,
+        pitch_rad: float = 0.0,
+        **kwargs: object,
+    ) -> Image:
+        """:meth:`render` with the camera angles of :mod:`ardrone_autoland.geometry`."""
+        r = camera_rotation_world(yaw_rad, roll_rad, pitch_rad)
+        return self.render(r, position_m, **kwargs)  # type: ignore[arg-type]
+
+
+class _H264RoundTrip:
+    """Encode each frame with libx264 (no B-frames, zero latency) and decode it back."""
+
+    def __init__(self, width: int, height: int, bit_rate: int = 2_000_000, fps: int = 30) -> None:
+        import av  # only needed for this effect
+
+        self._av = av
+        enc = av.CodecContext.create("libx264", "w")
+        enc.width, enc.height = width, height
+        enc.pix_fmt = "yuv420p"
+        enc.time_base = Fraction(1, fps)
+        enc.framerate = Fraction(fps, 1)
+        enc.bit_rate = bit_rate
+        enc.gop_size = 15
+        enc.options = {"tune": "zerolatency", "preset": "veryfast", "bframes": "0"}
+        enc.open()
+        self._enc = enc
+        self._dec = av.CodecContext.create("h264", "r")
+        self._pts = 0
+
+    def __call__(self, bgr: Image) -> Image:
+        frame = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(bgr), format="bgr24")
+        frame = frame.reformat(format="yuv420p")
+        frame.pts = self._pts
+        self._pts += 1
+        out: Image | None = None
+        for packet in self._enc.encode(frame):
+            for decoded in self._dec.decode(packet):
+                out = np.asarray(decoded.to_ndarray(format="bgr24"), dtype=np.uint8)
+        if out is None:  # zerolatency should never hold a frame back
+            raise RuntimeError("H.264 encoder delayed a frame")
+        return out
