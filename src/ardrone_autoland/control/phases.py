@@ -1,0 +1,214 @@
+"""The landing phases as data: configuration, controller state and the transitions.
+
+Transitions are decided first, from the observation alone; the command for the resulting
+phase is then computed by :mod:`control.step`. Global aborts (emergency, link, battery,
+timeout) are checked before anything else and win over every non-terminal phase.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+from ardrone_autoland.control.pid import ALTITUDE_PID, YAW_PID, PidConfig, PidState
+from ardrone_autoland.control.slicing import SlicingConfig, SlicingState
+from ardrone_autoland.control.types import AbortReason, Observation, Phase
+from ardrone_autoland.geometry import wrap_angle
+
+Strategy = Literal["slicing", "pid"]
+STRATEGIES: tuple[str, ...] = ("slicing", "pid")
+
+# Position PID of APPROACH and of the "pid" strategy: outputs a velocity set-point in m/s.
+APPROACH_PID = PidConfig(kp=0.8, ki=0.0, kd=0.0, output_limit=0.5)
+XY_PID = PidConfig(kp=1.0, ki=0.1, kd=0.0, output_limit=0.35, integral_limit=0.3)
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerConfig:
+    strategy: Strategy = "slicing"
+    target_yaw_rad: float = 0.0  # landing heading in the marker frame
+    # The paper's thresholds (Fig. 9).
+    center_tolerance_m: float = 0.05
+    settle_speed_m_s: float = 0.04
+    align_tolerance_rad: float = 0.05
+    touchdown_altitude_m: float = 0.2
+    # Hysteresis: ALIGN / DESCEND go back to CENTER only beyond this (not at 5.01 cm).
+    recenter_tolerance_m: float = 0.09
+    # A marker fix younger than this counts as "marker seen" (covers the video latency).
+    marker_fresh_s: float = 0.5
+    marker_lost_s: float = 2.0  # unseen this long while centring/descending: SEARCH
+    link_timeout_s: float = 1.0
+    battery_min_pct: float = 10.0
+    timeout_s: float = 60.0
+    # APPROACH: a PID on the estimated position gives a velocity set-point.
+    approach_pid: PidConfig = APPROACH_PID
+    arrive_radius_m: float = 0.15
+    # SEARCH: climb, then a square around the given position, then give up.
+    search_altitude_m: float = 1.8
+    search_radius_m: float = 0.4
+    search_leg_s: float = 2.5
+    search_timeout_s: float = 20.0
+    # CENTER: the paper's motion slicing, or a plain PID for comparison.
+    slicing: SlicingConfig = field(default_factory=SlicingConfig)
+    xy_pid: PidConfig = XY_PID
+    # ALIGN / DESCEND hold the centre with a gentle proportional velocity set-point.
+    hold_kp: float = 0.6
+    hold_max_speed_m_s: float = 0.08
+    yaw_pid: PidConfig = YAW_PID
+    altitude_pid: PidConfig = ALTITUDE_PID
+    descend_setpoint_m: float = 0.0  # the paper descends towards z = 0
+    min_descent_gaz: float = 0.0  # 0 = the paper's pure PID; e.g. 0.25 = at least 25 %
+    # Velocity loop turning a world velocity set-point into PCMD tilt:
+    # tilt = ff * v_des + kp * (v_des - v), in PCMD units per m/s, limited to max_tilt.
+    velocity_ff: float = 0.25
+    velocity_kp: float = 0.35
+    max_tilt: float = 0.35
+    touchdown_cut_motors: bool = False  # True: emergency (motors off) instead of land
+
+    def __post_init__(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, not {self.strategy!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerState:
+    phase: Phase = Phase.APPROACH
+    phase_since_s: float | None = None
+    start_s: float | None = None
+    last_time_s: float | None = None
+    reason: str | None = None
+    marker_ever_seen: bool = False
+    last_seen_s: float | None = None
+    slicing: SlicingState = field(default_factory=SlicingState)
+    x_pid: PidState = field(default_factory=PidState)
+    y_pid: PidState = field(default_factory=PidState)
+    yaw_pid: PidState = field(default_factory=PidState)
+    altitude_pid: PidState = field(default_factory=PidState)
+    transitions: int = 0
+
+    @property
+    def done(self) -> bool:
+        return self.phase.terminal
+
+
+def marker_seen(obs: Observation, config: ControllerConfig) -> bool:
+    age = obs.estimate.fix_age_s()
+    return math.isfinite(age) and age <= config.marker_fresh_s
+
+
+def horizontal_error(obs: Observation) -> tuple[float, float]:
+    """World-frame error target - position; the target is the marker centre (0, 0)."""
+    x, y, _ = obs.estimate.position_m
+    return -x, -y
+
+
+def yaw_error(obs: Observation, config: ControllerConfig) -> float:
+    return wrap_angle(config.target_yaw_rad - obs.estimate.yaw_rad)
+
+
+def is_centred(obs: Observation, config: ControllerConfig, tolerance_m: float) -> bool:
+    ex, ey = horizontal_error(obs)
+    vx, vy, _ = obs.estimate.velocity_m_s
+    return (
+        abs(ex) < tolerance_m
+        and abs(ey) < tolerance_m
+        and abs(vx) < config.settle_speed_m_s
+        and abs(vy) < config.settle_speed_m_s
+    )
+
+
+def enter(
+    state: ControllerState, phase: Phase, now_s: float, reason: str | None = None
+) -> ControllerState:
+    """Change phase, resetting what must not leak from one phase into the next."""
+    if phase is state.phase and state.phase_since_s is not None:
+        return state
+    return replace(
+        state,
+        phase=phase,
+        phase_since_s=now_s,
+        reason=reason,
+        slicing=SlicingState(),  # a new CENTER starts with a halting slot: stop first
+        x_pid=PidState(),
+        y_pid=PidState(),
+        yaw_pid=PidState() if phase is not state.phase else state.yaw_pid,
+        altitude_pid=PidState(),
+        transitions=state.transitions + 1,
+    )
+
+
+def global_abort(state: ControllerState, obs: Observation, config: ControllerConfig) -> str | None:
+    """The abort reason that applies whatever the phase, or None."""
+    if obs.emergency:
+        return AbortReason.EMERGENCY
+    if obs.navdata_age_s > config.link_timeout_s:
+        return AbortReason.LINK_LOST
+    if obs.battery_pct < config.battery_min_pct:
+        return AbortReason.BATTERY_LOW
+    if state.start_s is not None and obs.time_s - state.start_s > config.timeout_s:
+        return AbortReason.TIMEOUT
+    if not obs.flying:
+        return AbortReason.NOT_FLYING
+    return None
+
+
+def transition(
+    state: ControllerState, obs: Observation, config: ControllerConfig
+) -> ControllerState:
+    """The phase for this tick (and the bookkeeping of when the marker was seen)."""
+    now = obs.time_s
+    if state.start_s is None:
+        state = replace(state, start_s=now, phase_since_s=now)
+    seen = marker_seen(obs, config)
+    if seen:
+        state = replace(state, marker_ever_seen=True, last_seen_s=now)
+    if state.phase.terminal:
+        return state
+    reason = global_abort(state, obs, config)
+    if reason is not None:
+        return enter(state, Phase.ABORT, now, reason)
+    phase = state.phase
+    since = state.phase_since_s if state.phase_since_s is not None else now
+    unseen_s = math.inf if state.last_seen_s is None else now - state.last_seen_s
+    z = obs.estimate.position_m[2]
+    if phase in (Phase.APPROACH, Phase.SEARCH):
+        if seen:
+            return enter(state, Phase.CENTER, now)
+        if phase is Phase.APPROACH:
+            ex, ey = horizontal_error(obs)
+            if math.hypot(ex, ey) < config.arrive_radius_m:
+                return enter(state, Phase.SEARCH, now)
+            return state
+        if now - since > config.search_timeout_s:
+            why = (
+                AbortReason.MARKER_LOST if state.marker_ever_seen else AbortReason.MARKER_NOT_FOUND
+            )
+            return enter(state, Phase.ABORT, now, why)
+        return state
+    # CENTER, ALIGN, DESCEND need the marker.
+    if unseen_s > config.marker_lost_s:
+        return enter(state, Phase.SEARCH, now)
+    if not seen:
+        return state  # coast on the filter a little; the command hovers
+    aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
+    if phase is Phase.CENTER:
+        if is_centred(obs, config, config.center_tolerance_m):
+            return enter(state, Phase.DESCEND if aligned else Phase.ALIGN, now)
+        return state
+    if not is_centred_loose(obs, config):
+        return enter(state, Phase.CENTER, now)
+    if phase is Phase.ALIGN:
+        return enter(state, Phase.DESCEND, now) if aligned else state
+    # DESCEND
+    if z < config.touchdown_altitude_m:
+        return enter(state, Phase.TOUCHDOWN, now)
+    if abs(yaw_error(obs, config)) > 3.0 * config.align_tolerance_rad:
+        return enter(state, Phase.ALIGN, now)
+    return state
+
+
+def is_centred_loose(obs: Observation, config: ControllerConfig) -> bool:
+    """Still over the marker (position only, with hysteresis): the test ALIGN/DESCEND use."""
+    ex, ey = horizontal_error(obs)
+    return abs(ex) < config.recenter_tolerance_m and abs(ey) < config.recenter_tolerance_m

@@ -1,0 +1,169 @@
+"""``step(state, observation, config) -> (Command, ControllerState)``: one controller tick.
+
+Pure: no I/O, no clock, no randomness. It never raises and never returns a value outside
+[-1, 1] or NaN; anything it cannot make sense of makes it hover (or land, once landing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from ardrone_autoland.control.phases import (
+    ControllerConfig,
+    ControllerState,
+    horizontal_error,
+    marker_seen,
+    transition,
+    yaw_error,
+)
+from ardrone_autoland.control.pid import PidState, pid_update
+from ardrone_autoland.control.slicing import slicing_update
+from ardrone_autoland.control.types import (
+    EMERGENCY_COMMAND,
+    HOVER_COMMAND,
+    LAND_COMMAND,
+    Command,
+    Observation,
+    Phase,
+)
+from ardrone_autoland.geometry import world_to_heading
+
+
+def _clamp(v: float, limit: float) -> float:
+    return max(-limit, min(limit, v))
+
+
+def velocity_to_tilt(
+    v_des_world: tuple[float, float],
+    v_world: tuple[float, float],
+    yaw_rad: float,
+    config: ControllerConfig,
+) -> tuple[float, float]:
+    """PCMD ``(roll, pitch)`` that drive the world velocity towards ``v_des_world``."""
+    ax = config.velocity_ff * v_des_world[0] + config.velocity_kp * (v_des_world[0] - v_world[0])
+    ay = config.velocity_ff * v_des_world[1] + config.velocity_kp * (v_des_world[1] - v_world[1])
+    forward, right = world_to_heading(ax, ay, yaw_rad)
+    # PCMD pitch < 0 flies forward, roll > 0 flies right (geometry.py).
+    return _clamp(right, config.max_tilt), _clamp(-forward, config.max_tilt)
+
+
+def _yaw_command(
+    state: ControllerState, obs: Observation, config: ControllerConfig
+) -> tuple[float, PidState]:
+    # The PID drives the world yaw to the target; world yaw grows counter-clockwise but
+    # PCMD yaw > 0 turns clockwise, hence the minus.
+    omega, pid = pid_update(
+        state.yaw_pid, config.target_yaw_rad, obs.estimate.yaw_rad, obs.time_s, config.yaw_pid
+    )
+    return -omega, pid
+
+
+def _hold(obs: Observation, config: ControllerConfig) -> tuple[float, float]:
+    ex, ey = horizontal_error(obs)
+    vx = _clamp(config.hold_kp * ex, config.hold_max_speed_m_s)
+    vy = _clamp(config.hold_kp * ey, config.hold_max_speed_m_s)
+    return vx, vy
+
+
+def _move(
+    v_des: tuple[float, float], obs: Observation, config: ControllerConfig, gaz: float, yaw: float
+) -> Command:
+    vx, vy, _ = obs.estimate.velocity_m_s
+    roll, pitch = velocity_to_tilt(v_des, (vx, vy), obs.estimate.yaw_rad, config)
+    return Command.move(roll, pitch, gaz, yaw)
+
+
+def _altitude(
+    state: ControllerState, obs: Observation, setpoint_m: float, config: ControllerConfig
+) -> tuple[float, PidState]:
+    return pid_update(
+        state.altitude_pid,
+        setpoint_m,
+        obs.estimate.position_m[2],
+        obs.time_s,
+        config.altitude_pid,
+        measurement_rate=obs.estimate.velocity_m_s[2],
+    )
+
+
+def _search_waypoint(
+    state: ControllerState, obs: Observation, config: ControllerConfig
+) -> tuple[float, float]:
+    r = config.search_radius_m
+    pattern = ((0.0, 0.0), (r, 0.0), (r, r), (-r, r), (-r, -r), (r, -r), (r, 0.0), (0.0, 0.0))
+    since = state.phase_since_s if state.phase_since_s is not None else obs.time_s
+    i = int(max(0.0, obs.time_s - since) / config.search_leg_s)
+    return pattern[min(i, len(pattern) - 1)]
+
+
+def _command(
+    state: ControllerState, obs: Observation, config: ControllerConfig
+) -> tuple[Command, ControllerState]:
+    phase = state.phase
+    now = obs.time_s
+    if phase is Phase.ABORT:
+        return LAND_COMMAND, state
+    if phase is Phase.TOUCHDOWN:
+        return (EMERGENCY_COMMAND if config.touchdown_cut_motors else LAND_COMMAND), state
+    x, y, _ = obs.estimate.position_m
+    vx, vy, _ = obs.estimate.velocity_m_s
+    if phase is Phase.APPROACH or phase is Phase.SEARCH:
+        tx, ty = (0.0, 0.0) if phase is Phase.APPROACH else _search_waypoint(state, obs, config)
+        ux, xp = pid_update(state.x_pid, tx, x, now, config.approach_pid, measurement_rate=vx)
+        uy, yp = pid_update(state.y_pid, ty, y, now, config.approach_pid, measurement_rate=vy)
+        gaz = 0.0
+        ap = state.altitude_pid
+        if phase is Phase.SEARCH:
+            gaz, ap = _altitude(state, obs, config.search_altitude_m, config)
+        state = replace(state, x_pid=xp, y_pid=yp, altitude_pid=ap)
+        return _move((ux, uy), obs, config, gaz, 0.0), state
+    if not marker_seen(obs, config):
+        return HOVER_COMMAND, state  # briefly unseen: let the drone's own loop hold still
+    if phase is Phase.CENTER:
+        ex, ey = horizontal_error(obs)
+        if config.strategy == "pid":
+            ux, xp = pid_update(state.x_pid, 0.0, x, now, config.xy_pid, measurement_rate=vx)
+            uy, yp = pid_update(state.y_pid, 0.0, y, now, config.xy_pid, measurement_rate=vy)
+            state = replace(state, x_pid=xp, y_pid=yp)
+            return _move((ux, uy), obs, config, 0.0, 0.0), state
+        v_cmd, sl = slicing_update(state.slicing, ex, ey, math.hypot(vx, vy), now, config.slicing)
+        state = replace(state, slicing=sl)
+        if v_cmd is None:
+            return HOVER_COMMAND, state
+        # Feed-forward only during a slot: the slot is an open-loop pulse, as in the paper.
+        roll, pitch = velocity_to_tilt(v_cmd, v_cmd, obs.estimate.yaw_rad, config)
+        return Command.move(roll, pitch, 0.0, 0.0), state
+    yaw, yp = _yaw_command(state, obs, config)
+    state = replace(state, yaw_pid=yp)
+    if phase is Phase.ALIGN:
+        return _move(_hold(obs, config), obs, config, 0.0, yaw), state
+    # DESCEND: never climbs.
+    gaz, ap = _altitude(state, obs, config.descend_setpoint_m, config)
+    gaz = min(0.0, gaz, -config.min_descent_gaz)
+    state = replace(state, altitude_pid=ap)
+    if abs(yaw_error(obs, config)) < config.align_tolerance_rad:
+        yaw = 0.0
+    return _move(_hold(obs, config), obs, config, gaz, yaw), state
+
+
+def _finite_observation(obs: Observation) -> bool:
+    e = obs.estimate
+    values = (obs.time_s, *e.position_m, *e.velocity_m_s, e.yaw_rad)
+    return all(math.isfinite(v) for v in values)
+
+
+def step(
+    state: ControllerState, observation: Observation, config: ControllerConfig
+) -> tuple[Command, ControllerState]:
+    """One tick of the landing controller."""
+    if not _finite_observation(observation):
+        if state.phase.terminal:
+            return LAND_COMMAND, state
+        return HOVER_COMMAND, state
+    if state.last_time_s is not None and observation.time_s < state.last_time_s:
+        # Time went backwards (a caller bug): do not integrate negative time.
+        return (LAND_COMMAND if state.phase.terminal else HOVER_COMMAND), state
+    state = transition(state, observation, config)
+    command, state = _command(state, observation, config)
+    return command, replace(state, last_time_s=observation.time_s)

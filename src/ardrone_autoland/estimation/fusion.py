@@ -1,0 +1,315 @@
+"""Sensor fusion around the Kalman filter: navdata, vision fixes, yaw, and the lag buffer.
+
+Pure: time is an argument. Navdata readings and vision fixes are fused in the order of the
+time they were *measured*. A video frame reaches us 100-200 ms after it was captured
+(encode, Wi-Fi, decode, detection), so a fix is inserted into a short history of events at
+its capture time and the events after it are replayed, as ArduPilot's precision-landing
+lag buffer and PX4's timestamped target estimator do. Without this, a fix taken while the
+drone was still moving would pull the estimate back to where the drone *was*.
+
+World yaw comes from the navdata heading through an offset (``yaw = -psi + offset``,
+:func:`geometry.yaw_from_psi`); a marker fix measures the yaw directly, so each fix pulls
+the offset towards ``yaw_vision + psi`` at its capture time. This keeps eq. 10's velocity
+rotation right when the compass disagrees with the marker's axes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ardrone_autoland.estimation.kalman import (
+    KalmanParams,
+    KalmanState,
+    predict,
+    update_navdata,
+    update_velocity,
+    update_vision,
+)
+from ardrone_autoland.geometry import body_velocity_to_world, wrap_angle, yaw_from_psi
+
+
+@dataclass(frozen=True, slots=True)
+class NavReading:
+    """One navdata demo sample in SI units, stamped with the time it was received."""
+
+    time_s: float
+    altitude_m: float
+    vx_m_s: float  # body frame: x forward, y right, z down (Parrot SDK)
+    vy_m_s: float
+    vz_m_s: float
+    theta_rad: float
+    phi_rad: float
+    psi_rad: float
+    battery_pct: float = 100.0
+    flying: bool = True
+    emergency: bool = False
+    ctrl_state: int = 3  # CtrlState.FLYING
+
+
+@dataclass(frozen=True, slots=True)
+class VisionFix:
+    """A marker pose: camera centre in the marker frame and world yaw, at capture time."""
+
+    capture_s: float
+    position_m: tuple[float, float, float]
+    yaw_rad: float
+
+
+def fuse_altitude(sonar_m: float, vision_m: float, sonar_weight: float = 0.7) -> float:
+    """Eq. 27: ``z = w1 z_sonar + w2 z_vision`` with ``w2 = 1 - w1``."""
+    return sonar_weight * sonar_m + (1.0 - sonar_weight) * vision_m
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorParams:
+    kalman: KalmanParams = field(default_factory=KalmanParams)
+    sonar_weight: float = 0.7  # eq. 27's w1; w2 = 1 - w1 on the vision altitude
+    # Long enough to cover the worst video latency we accept; older fixes are dropped.
+    history_s: float = 0.6
+    # Fraction of the yaw-offset error corrected per fix: smooths vision yaw noise.
+    yaw_offset_gain: float = 0.3
+    # A fix this far from the estimate is treated as an outlier (wrong marker, bad pose).
+    max_innovation_m: float = 1.5
+    # The AR.Drone sonar cannot measure below about 20 cm and reports its floor there:
+    # readings under this are not altitudes, so only the velocity is fused.
+    sonar_min_valid_m: float = 0.22
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class _Event:
+    time_s: float
+    reading: NavReading | None
+    fix: VisionFix | None
+    kalman_after: KalmanState
+    yaw_offset_after: float
+    sonar_after: float | None
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class EstimatorState:
+    """The filter at ``time_s`` plus the history that lets late fixes be replayed."""
+
+    kalman: KalmanState
+    time_s: float
+    yaw_offset_rad: float
+    last_reading: NavReading | None = None
+    last_fix: VisionFix | None = None
+    fixes: int = 0
+    dropped_fixes: int = 0
+    sonar_m: float | None = None
+    # The state just before the first event in ``history``: the replay base.
+    base_kalman: KalmanState | None = None
+    base_time_s: float = 0.0
+    base_yaw_offset_rad: float = 0.0
+    base_sonar_m: float | None = None
+    history: tuple[_Event, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """The fused pose at ``time_s``: what the controller sees."""
+
+    time_s: float
+    position_m: tuple[float, float, float]
+    velocity_m_s: tuple[float, float, float]
+    yaw_rad: float
+    position_std_m: tuple[float, float, float]
+    last_fix_s: float | None  # capture time of the latest marker fix, None if never seen
+
+    def fix_age_s(self) -> float:
+        return math.inf if self.last_fix_s is None else self.time_s - self.last_fix_s
+
+
+def initial_estimator(
+    time_s: float,
+    position_m: tuple[float, float, float],
+    yaw_offset_rad: float = 0.0,
+    params: EstimatorParams | None = None,
+) -> EstimatorState:
+    """A filter that believes the drone is at ``position_m`` (marker frame), at rest."""
+    params = params or EstimatorParams()
+    k = KalmanState.create(position_m, (0.0, 0.0, 0.0), params.kalman)
+    return EstimatorState(
+        kalman=k,
+        time_s=time_s,
+        yaw_offset_rad=yaw_offset_rad,
+        base_kalman=k,
+        base_time_s=time_s,
+        base_yaw_offset_rad=yaw_offset_rad,
+    )
+
+
+def world_velocity(reading: NavReading, yaw_offset_rad: float) -> np.ndarray:
+    """Eq. 10: the body velocity of ``reading`` in the world frame."""
+    yaw = yaw_from_psi(reading.psi_rad, yaw_offset_rad)
+    return body_velocity_to_world(
+        reading.vx_m_s, reading.vy_m_s, reading.vz_m_s, yaw, reading.theta_rad, reading.phi_rad
+    )
+
+
+def _apply_reading(
+    k: KalmanState, t0: float, offset: float, reading: NavReading, params: EstimatorParams
+) -> KalmanState:
+    k = predict(k, reading.time_s - t0, params.kalman)
+    v = world_velocity(reading, offset)
+    if _sonar(reading, params) is None:
+        return update_velocity(k, v, params.kalman)
+    return update_navdata(k, reading.altitude_m, v, params.kalman)
+
+
+def _sonar(reading: NavReading, params: EstimatorParams) -> float | None:
+    return reading.altitude_m if reading.altitude_m >= params.sonar_min_valid_m else None
+
+
+def _apply_fix(
+    k: KalmanState,
+    t0: float,
+    offset: float,
+    sonar_m: float | None,
+    psi_rad: float | None,
+    fix: VisionFix,
+    params: EstimatorParams,
+) -> tuple[KalmanState, float, bool]:
+    k = predict(k, fix.capture_s - t0, params.kalman)
+    x, y, z = fix.position_m
+    if sonar_m is not None:
+        z = fuse_altitude(sonar_m, z, params.sonar_weight)
+    if float(np.linalg.norm(np.array([x, y]) - k.x[:2])) > params.max_innovation_m and (
+        float(np.max(np.diag(k.p)[:2])) < params.max_innovation_m**2
+    ):
+        return k, offset, False
+    k = update_vision(k, (x, y, z), params.kalman)
+    if psi_rad is not None:
+        measured = wrap_angle(fix.yaw_rad + psi_rad)
+        offset = wrap_angle(offset + params.yaw_offset_gain * wrap_angle(measured - offset))
+    return k, offset, True
+
+
+def _prune(est: EstimatorState, params: EstimatorParams) -> EstimatorState:
+    cutoff = est.time_s - params.history_s
+    history = est.history
+    drop = 0
+    while drop < len(history) and history[drop].time_s < cutoff:
+        drop += 1
+    if drop == 0:
+        return est
+    last = history[drop - 1]
+    return replace(
+        est,
+        history=history[drop:],
+        base_kalman=last.kalman_after,
+        base_time_s=last.time_s,
+        base_yaw_offset_rad=last.yaw_offset_after,
+        base_sonar_m=last.sonar_after,
+    )
+
+
+def fuse_navdata(
+    est: EstimatorState, reading: NavReading, params: EstimatorParams
+) -> EstimatorState:
+    """Predict to the reading's time and fuse its altitude and rotated velocity."""
+    if reading.time_s < est.time_s or not _finite_reading(reading):
+        return est  # out of order or garbage: the next packet will do
+    k = _apply_reading(est.kalman, est.time_s, est.yaw_offset_rad, reading, params)
+    sonar = _sonar(reading, params)
+    event = _Event(reading.time_s, reading, None, k, est.yaw_offset_rad, sonar)
+    new = replace(
+        est,
+        kalman=k,
+        time_s=reading.time_s,
+        last_reading=reading,
+        sonar_m=sonar,
+        history=(*est.history, event),
+    )
+    return _prune(new, params)
+
+
+def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) -> EstimatorState:
+    """Insert a marker fix at its capture time and replay the navdata received after it."""
+    if not (all(math.isfinite(v) for v in fix.position_m) and math.isfinite(fix.yaw_rad)):
+        return replace(est, dropped_fixes=est.dropped_fixes + 1)
+    base = est.base_kalman if est.base_kalman is not None else est.kalman
+    if fix.capture_s < est.base_time_s:
+        return replace(est, dropped_fixes=est.dropped_fixes + 1)  # older than the buffer
+    # Events up to the capture time stay; the fix goes after them; the rest are replayed.
+    split = 0
+    while split < len(est.history) and est.history[split].time_s <= fix.capture_s:
+        split += 1
+    if split:
+        prev = est.history[split - 1]
+        k, t, off, sonar = prev.kalman_after, prev.time_s, prev.yaw_offset_after, prev.sonar_after
+    else:
+        k, t, off, sonar = base, est.base_time_s, est.base_yaw_offset_rad, est.base_sonar_m
+    psi = _psi_at(est, split)
+    k, off, accepted = _apply_fix(k, t, off, sonar, psi, fix, params)
+    if not accepted:
+        return replace(est, dropped_fixes=est.dropped_fixes + 1)
+    events = [*est.history[:split], _Event(fix.capture_s, None, fix, k, off, sonar)]
+    t = fix.capture_s
+    for ev in est.history[split:]:
+        if ev.reading is not None:
+            k = _apply_reading(k, t, off, ev.reading, params)
+            sonar = _sonar(ev.reading, params)
+        elif ev.fix is not None:
+            k, off, _ = _apply_fix(k, t, off, sonar, _psi_at(est, len(events)), ev.fix, params)
+        t = ev.time_s
+        events.append(_Event(ev.time_s, ev.reading, ev.fix, k, off, sonar))
+    last_fix = (
+        fix if est.last_fix is None or fix.capture_s >= est.last_fix.capture_s else est.last_fix
+    )
+    return replace(
+        est,
+        kalman=k,
+        time_s=max(t, est.time_s),
+        yaw_offset_rad=off,
+        last_fix=last_fix,
+        fixes=est.fixes + 1,
+        history=tuple(events),
+    )
+
+
+def _psi_at(est: EstimatorState, index: int) -> float | None:
+    """The heading of the latest navdata reading before history position ``index``."""
+    for ev in reversed(est.history[:index]):
+        if ev.reading is not None:
+            return ev.reading.psi_rad
+    if est.last_reading is not None and not est.history:
+        return est.last_reading.psi_rad
+    for ev in est.history[index:]:  # nothing earlier in the buffer: the nearest later one
+        if ev.reading is not None:
+            return ev.reading.psi_rad
+    return None
+
+
+def estimate_at(est: EstimatorState, now_s: float, params: EstimatorParams) -> Estimate:
+    """The estimate propagated to ``now_s`` (never backwards), for the controller."""
+    k = predict(est.kalman, now_s - est.time_s, params.kalman)
+    psi = est.last_reading.psi_rad if est.last_reading is not None else 0.0
+    std = np.sqrt(np.maximum(np.diag(k.p)[:3], 0.0))
+    return Estimate(
+        time_s=max(now_s, est.time_s),
+        position_m=(float(k.x[0]), float(k.x[1]), float(k.x[2])),
+        velocity_m_s=(float(k.x[3]), float(k.x[4]), float(k.x[5])),
+        yaw_rad=yaw_from_psi(psi, est.yaw_offset_rad),
+        position_std_m=(float(std[0]), float(std[1]), float(std[2])),
+        last_fix_s=None if est.last_fix is None else est.last_fix.capture_s,
+    )
+
+
+def _finite_reading(r: NavReading) -> bool:
+    return all(
+        math.isfinite(v)
+        for v in (
+            r.time_s,
+            r.altitude_m,
+            r.vx_m_s,
+            r.vy_m_s,
+            r.vz_m_s,
+            r.theta_rad,
+            r.phi_rad,
+            r.psi_rad,
+        )
+    )

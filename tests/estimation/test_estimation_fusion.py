@@ -1,0 +1,104 @@
+"""Fusion around the filter: navdata, late vision fixes replayed at capture time, yaw."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from ardrone_autoland.estimation import (
+    EstimatorParams,
+    NavReading,
+    VisionFix,
+    estimate_at,
+    fuse_navdata,
+    fuse_vision,
+    initial_estimator,
+)
+
+P = EstimatorParams()
+
+
+def _nav(t: float, vx_fwd: float = 0.0, psi: float = 0.0, alt: float = 1.0) -> NavReading:
+    return NavReading(t, alt, vx_fwd, 0.0, 0.0, 0.0, 0.0, psi)
+
+
+def _fly(est, t0: float, t1: float, v: float, dt: float = 0.01):  # type: ignore[no-untyped-def]
+    t = t0
+    while t < t1 - 1e-9:
+        t = round(t + dt, 6)
+        est = fuse_navdata(est, _nav(t, v), P)
+    return est
+
+
+def test_coasts_on_velocity_without_marker() -> None:
+    est = initial_estimator(0.0, (0.0, -1.0, 1.0), params=P)
+    est = _fly(est, 0.0, 1.0, 0.5)  # forward at yaw 0 = world +y
+    e = estimate_at(est, 1.0, P)
+    assert e.position_m[1] == pytest.approx(-0.5, abs=0.02)
+    assert e.velocity_m_s[1] == pytest.approx(0.5, abs=0.01)
+    assert e.last_fix_s is None and math.isinf(e.fix_age_s())
+
+
+def test_late_fix_is_fused_at_capture_time() -> None:
+    # Truth: y(t) = -1 + 0.5 t. The filter starts 0.3 m off (y = -0.7).
+    est = initial_estimator(0.0, (0.0, -0.7, 1.0), params=P)
+    est = _fly(est, 0.0, 1.0, 0.5)
+    # A frame captured at 0.85 s (true y = -0.575) arrives now, at 1.0 s.
+    late = fuse_vision(est, VisionFix(0.85, (0.0, -0.575, 1.0), 0.0), P)
+    y_late = estimate_at(late, 1.0, P).position_m[1]
+    assert y_late == pytest.approx(-0.5, abs=0.01)  # the truth now, not where it was
+    # Fused naively as if taken now, the estimate would lag by 0.15 s * 0.5 m/s.
+    naive = fuse_vision(est, VisionFix(1.0, (0.0, -0.575, 1.0), 0.0), P)
+    assert estimate_at(naive, 1.0, P).position_m[1] == pytest.approx(-0.575, abs=0.01)
+    assert late.fixes == 1 and late.last_fix is not None and late.last_fix.capture_s == 0.85
+
+
+def test_out_of_order_fixes_both_count() -> None:
+    est = initial_estimator(0.0, (0.0, -0.7, 1.0), params=P)
+    est = _fly(est, 0.0, 1.0, 0.5)
+    a = fuse_vision(est, VisionFix(0.9, (0.0, -0.55, 1.0), 0.0), P)
+    b = fuse_vision(a, VisionFix(0.8, (0.0, -0.6, 1.0), 0.0), P)
+    assert b.fixes == 2
+    assert b.last_fix is not None and b.last_fix.capture_s == 0.9
+    assert estimate_at(b, 1.0, P).position_m[1] == pytest.approx(-0.5, abs=0.01)
+
+
+def test_fix_older_than_the_buffer_is_dropped() -> None:
+    est = initial_estimator(0.0, (0.0, -0.7, 1.0), params=P)
+    est = _fly(est, 0.0, 2.0, 0.5)
+    old = fuse_vision(est, VisionFix(2.0 - P.history_s - 0.2, (0.0, 0.0, 1.0), 0.0), P)
+    assert old.dropped_fixes == 1 and old.fixes == 0
+    assert estimate_at(old, 2.0, P).position_m == estimate_at(est, 2.0, P).position_m
+
+
+def test_vision_altitude_is_fused_with_sonar_eq27() -> None:
+    est = initial_estimator(0.0, (0.0, 0.0, 1.0), params=P)
+    est = fuse_navdata(est, _nav(0.01, alt=1.0), P)
+    est = fuse_vision(est, VisionFix(0.01, (0.0, 0.0, 1.2), 0.0), P)
+    z = estimate_at(est, 0.01, P).position_m[2]
+    # The measurement is 0.7 * 1.0 + 0.3 * 1.2 = 1.06, trusted far more than the prior.
+    assert 1.0 < z < 1.07
+
+
+def test_vision_yaw_learns_the_compass_offset() -> None:
+    est = initial_estimator(0.0, (0.0, 0.0, 1.0), 0.0, P)
+    t = 0.0
+    for _ in range(40):
+        t += 0.03
+        est = fuse_navdata(est, _nav(t, psi=0.2), P)
+        # Truth: world yaw = 0.5, so the offset is yaw + psi = 0.7.
+        est = fuse_vision(est, VisionFix(t, (0.0, 0.0, 1.0), 0.5), P)
+    assert est.yaw_offset_rad == pytest.approx(0.7, abs=1e-3)
+    assert estimate_at(est, t, P).yaw_rad == pytest.approx(0.5, abs=1e-3)
+
+
+def test_garbage_is_ignored() -> None:
+    est = initial_estimator(0.0, (0.0, 0.0, 1.0), params=P)
+    est = fuse_navdata(est, _nav(0.1), P)
+    same = fuse_navdata(est, _nav(0.05), P)  # older than the filter
+    assert same is est
+    nan = fuse_navdata(est, NavReading(0.2, math.nan, 0, 0, 0, 0, 0, 0), P)
+    assert nan is est
+    bad = fuse_vision(est, VisionFix(0.1, (math.nan, 0.0, 1.0), 0.0), P)
+    assert bad.fixes == 0 and bad.dropped_fixes == 1
