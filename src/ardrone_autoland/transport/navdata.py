@@ -261,8 +261,9 @@ class NavdataChannel:
 class NavdataStream(LatestStream[NavdataSample]):
     """``async for sample in drone.navdata()``: newest packet each time.
 
-    Raises `LinkLostError` when nothing valid arrived for the channel's timeout; the stream
-    stays usable, and the next read returns data again once the link is back.
+    Raises `LinkLostError` when nothing valid arrived for the channel's timeout. The stream
+    stays usable: a read during a loss waits up to one more timeout, returning as soon as
+    the link is back (or raising `LinkLostError` again).
     """
 
     def __init__(self, channel: NavdataChannel) -> None:
@@ -272,9 +273,14 @@ class NavdataStream(LatestStream[NavdataSample]):
     async def _next(self, timeout_s: float | None) -> NavdataSample:
         loop = asyncio.get_running_loop()
         user_deadline = None if timeout_s is None else loop.time() + timeout_s
+        # A read that starts while the link is already lost gives the drone a full timeout
+        # to come back, so a consumer can keep reading through a loss and see recovery.
+        start_s = monotonic_s()
+        grace_s = start_s + self._channel.timeout_s if self._channel.link_lost(start_s) else 0.0
         while True:
             # The link deadline moves with every valid packet, so recompute each round.
-            link_left_s = self._channel.link_deadline_s() - monotonic_s()
+            deadline_s = max(self._channel.link_deadline_s(), grace_s)
+            link_left_s = deadline_s - monotonic_s()
             if link_left_s <= 0 and self._source.version <= self._seen:
                 self._channel._mark_lost()
                 raise LinkLostError(f"no valid navdata for {self._channel.timeout_s:g} s")
