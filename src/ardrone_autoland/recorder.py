@@ -398,3 +398,137 @@ def read_flight(directory: str | Path) -> Flight:
         json.loads(summary_path.read_text(encoding="utf-8")) if summary_path.is_file() else None
     )
     return Flight(d, records[0], tuple(records[1:]), summary, truncated)
+
+
+# ---------------------------------------------------------------------------- replay
+
+
+@dataclass(frozen=True, slots=True)
+class CommandDifference:
+    """One tick where the recomputed command differs from the recorded one."""
+
+    t_s: float
+    recorded_phase: str
+    replayed_phase: str
+    recorded: dict[str, Any]
+    replayed: dict[str, Any]
+    max_abs_diff: float
+
+
+@dataclass(frozen=True, slots=True)
+class ReplayReport:
+    """What replaying a flight through the estimator and controller gave."""
+
+    ticks: int
+    navdata_samples: int
+    frames: int
+    detections: int
+    differences: tuple[CommandDifference, ...]
+    max_abs_diff: dict[str, float]
+    phase_changes_recorded: tuple[tuple[float, str], ...]
+    phase_changes_replayed: tuple[tuple[float, str], ...]
+
+    @property
+    def identical(self) -> bool:
+        return not self.differences
+
+
+_AXES = ("roll", "pitch", "gaz", "yaw")
+_FLAGS = ("hover", "land", "emergency")
+
+
+def replay_flight(
+    flight: Flight,
+    config: Any = None,
+    *,
+    controller: Any = None,
+    tolerance: float = 1e-9,
+) -> ReplayReport:
+    """Feed a recording back through the pilot and compare the commands tick by tick.
+
+    ``config`` (a LandingConfig) replaces the one recorded in the header: that is the
+    tuning use, "what would these gains have done with the same inputs". ``controller``
+    replaces ``control.pilot.tick`` as in :func:`ardrone_autoland.mission.run_landing`.
+    Commands differ when an axis differs by more than ``tolerance`` or a flag differs.
+    """
+    from ardrone_autoland.config import config_from_dict
+    from ardrone_autoland.control import pilot as pilot_mod
+    from ardrone_autoland.estimation import NavReading
+    from ardrone_autoland.mission import pilot_config_from
+    from ardrone_autoland.vision import MarkerObservation
+
+    if config is None:
+        config = config_from_dict(flight.header.get("config") or {})
+    pilot_config = pilot_config_from(config)
+    tick = controller or pilot_mod.tick
+    pilot: Any = None
+    ticks = navdata = frames = detections = 0
+    differences: list[CommandDifference] = []
+    max_diff = dict.fromkeys(_AXES, 0.0)
+    recorded_phases: list[tuple[float, str]] = []
+    replayed_phases: list[tuple[float, str]] = []
+    last_replayed_phase = None
+    recorded_phase = "takeoff"
+    for record in flight.records:
+        kind = record.get("kind")
+        t_s = math.nan if record.get("t_s") is None else float(record["t_s"])
+        if kind == "start":
+            reading = from_jsonable(NavReading, record["reading"])
+            position = tuple(float(v) for v in record["position_m"])
+            pilot = pilot_mod.initial_pilot(
+                t_s,
+                position,  # type: ignore[arg-type]
+                pilot_config,
+                yaw_offset_rad=float(record["yaw_offset_rad"]),
+            )
+            pilot = pilot_mod.observe_navdata(pilot, reading, pilot_config)
+            last_replayed_phase = pilot.phase.name
+            replayed_phases.append((t_s, last_replayed_phase))
+        elif kind == "phase":
+            recorded_phase = str(record["phase"])
+            recorded_phases.append((t_s, recorded_phase))
+        elif pilot is None:
+            continue
+        elif kind == "navdata":
+            navdata += 1
+            reading = from_jsonable(NavReading, record["reading"])
+            pilot = pilot_mod.observe_navdata(pilot, reading, pilot_config)
+        elif kind == "detection":
+            frames += 1
+            data = record.get("observation")
+            observation = from_jsonable(MarkerObservation, data) if data else None
+            detections += observation is not None
+            pilot = pilot_mod.observe_marker(
+                pilot, observation, float(record["capture_s"]), pilot_config
+            )
+        elif kind == "tick":
+            ticks += 1
+            command, pilot = tick(pilot, t_s, pilot_config)
+            phase = pilot.phase.name
+            if phase != last_replayed_phase:
+                replayed_phases.append((t_s, phase))
+                last_replayed_phase = phase
+            recorded = record.get("command") or {}
+            replayed = to_jsonable(command)
+            worst = 0.0
+            for axis in _AXES:
+                a = recorded.get(axis)
+                diff = abs(float(replayed[axis]) - float(a if a is not None else math.nan))
+                diff = math.inf if math.isnan(diff) else diff
+                max_diff[axis] = max(max_diff[axis], diff)
+                worst = max(worst, diff)
+            flags_differ = any(bool(recorded.get(f)) != bool(replayed[f]) for f in _FLAGS)
+            if worst > tolerance or flags_differ:
+                differences.append(
+                    CommandDifference(t_s, recorded_phase, phase, dict(recorded), replayed, worst)
+                )
+    return ReplayReport(
+        ticks=ticks,
+        navdata_samples=navdata,
+        frames=frames,
+        detections=detections,
+        differences=tuple(differences),
+        max_abs_diff=max_diff,
+        phase_changes_recorded=tuple(recorded_phases),
+        phase_changes_replayed=tuple(replayed_phases),
+    )

@@ -1,0 +1,426 @@
+"""``autoland fly``: take off, find the marker, land on it.
+
+Exit status: 0 landed on the marker; 1 landed (or aborted) elsewhere, or refused to take
+off; 2 bad options or config; 3 navdata lost (the drone's watchdog lands it);
+4 emergency motor cut (second Ctrl-C); 130 stopped by Ctrl-C (landed).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import math
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+import structlog
+
+from ardrone_autoland.cli._logging import configure_logging
+from ardrone_autoland.config import LandingConfig, config_from_dict, dump_config, load_config
+from ardrone_autoland.errors import ArdroneError, ConfigError, LinkLostError
+
+log = structlog.get_logger(__name__)
+
+EXIT_LANDED = 0
+EXIT_NOT_ON_MARKER = 1
+EXIT_CONFIG = 2
+EXIT_LINK_LOST = 3
+EXIT_EMERGENCY = 4
+EXIT_INTERRUPTED = 130
+
+# Scenario knobs that `fly` sets from its own options, so the simulated marker is the one
+# the detector looks for (and click does not see the same option twice).
+_SHARED_WITH_SCENARIO = {"--marker-id", "--marker-size-m", "--marker-dictionary"}
+
+
+def _scenario_options(func: Any) -> Any:
+    from ardrone_autoland.sim.options import scenario_options
+
+    decorated = scenario_options(func)
+    params = getattr(decorated, "__click_params__", [])
+    decorated.__click_params__ = [p for p in params if not (set(p.opts) & _SHARED_WITH_SCENARIO)]
+    return decorated
+
+
+def _parse_target(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+    if value is None:
+        return None
+    try:
+        x_text, y_text = value.split(",")
+        x, y = float(x_text), float(y_text)
+    except ValueError:
+        raise click.BadParameter("expected X,Y in metres, e.g. 0.5,-0.2") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise click.BadParameter("expected finite numbers")
+    return (x, y)
+
+
+@click.command("fly")
+@click.option("--host", default="192.168.1.1", show_default=True, help="the drone's address")
+@click.option("--sim", is_flag=True, help="fly the built-in fake drone on 127.0.0.1")
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="landing TOML file (see --print-config)",
+)
+@click.option(
+    "--camera",
+    "camera_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="camera calibration YAML (OpenCV or ROS); default: the paper's calibration",
+)
+@click.option("--marker-id", type=int, help="land only on this marker id (default: any)")
+@click.option("--marker-size-m", type=float, help="side of the marker's black square, metres")
+@click.option(
+    "--target-m",
+    callback=_parse_target,
+    help="approximate marker position from the take-off point: FORWARD,RIGHT metres",
+)
+@click.option(
+    "--record",
+    "record_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="flight recording folder (default: ./flights/<date-time>/)",
+)
+@click.option("--no-record", is_flag=True, help="do not record the flight")
+@click.option("--log-json", is_flag=True, help="structlog JSON lines instead of a status line")
+@click.option("--print-config", is_flag=True, help="print the configuration as TOML and exit")
+@_scenario_options
+def command(
+    host: str,
+    sim: bool,
+    config_path: Path | None,
+    camera_path: Path | None,
+    marker_id: int | None,
+    marker_size_m: float | None,
+    target_m: tuple[float, float] | None,
+    record_dir: Path | None,
+    no_record: bool,
+    log_json: bool,
+    print_config: bool,
+    scenario: Any,
+) -> None:
+    """Take off, find the marker and land on it (Ctrl-C lands, twice cuts the motors)."""
+    try:
+        config = build_config(config_path, camera_path, marker_id, marker_size_m, target_m)
+    except ConfigError as exc:
+        click.echo(f"config error: {exc}", err=True)
+        sys.exit(EXIT_CONFIG)
+    if print_config:
+        click.echo(dump_config(config), nl=False)
+        return
+    status_line = sys.stderr.isatty() and not log_json
+    # On a terminal the status line replaces the info logs; warnings still show.
+    configure_logging(json_lines=not status_line, level=30 if status_line else 20)
+    if sim:
+        scenario = _scenario_for(scenario, config)
+    recording = None
+    if not no_record:
+        from ardrone_autoland.recorder import default_flight_dir
+
+        recording = record_dir or default_flight_dir(Path("flights"))
+    code = asyncio.run(
+        _fly(
+            host=host,
+            sim_scenario=scenario if sim else None,
+            config=config,
+            record_dir=recording,
+            status_line=status_line,
+        )
+    )
+    sys.exit(code)
+
+
+def build_config(
+    config_path: Path | None,
+    camera_path: Path | None,
+    marker_id: int | None,
+    marker_size_m: float | None,
+    target_m: tuple[float, float] | None,
+) -> LandingConfig:
+    """The file's config with the command-line options on top (options win)."""
+    config = load_config(config_path) if config_path is not None else LandingConfig()
+    overrides: dict[str, dict[str, Any]] = {}
+    if camera_path is not None:
+        overrides.setdefault("camera", {})["file"] = str(camera_path)
+    if marker_id is not None:
+        overrides.setdefault("marker", {})["marker_id"] = marker_id
+    if marker_size_m is not None:
+        if marker_size_m <= 0:
+            raise ConfigError("marker.marker_size_m", "must be positive")
+        overrides.setdefault("marker", {})["marker_size_m"] = marker_size_m
+    if target_m is not None:
+        overrides.setdefault("mission", {})["target_m"] = list(target_m)
+    return config_from_dict(overrides, base=config) if overrides else config
+
+
+def _scenario_for(scenario: Any, config: LandingConfig) -> Any:
+    """The simulated world holds the marker the config lands on."""
+    marker = config.marker
+    changes: dict[str, Any] = {
+        "marker_size_m": marker.marker_size_m,
+        "marker_dictionary": marker.dictionary,
+    }
+    if marker.marker_id >= 0:
+        changes["marker_id"] = marker.marker_id
+    return dataclasses.replace(scenario, **changes)
+
+
+class _Interrupts:
+    """Ctrl-C once: land now. Ctrl-C again: emergency motor cut."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.landing_task: asyncio.Task[Any] | None = None
+        self.drone: Any = None
+
+    def __call__(self) -> None:
+        self.count += 1
+        if self.count == 1:
+            click.echo("\nCtrl-C: landing now (Ctrl-C again cuts the motors)", err=True)
+            log.warning("interrupted", action="land")
+            if self.drone is not None:
+                self.drone.land()
+            if self.landing_task is not None:
+                self.landing_task.cancel()
+        else:
+            click.echo("\nCtrl-C again: EMERGENCY motor cut", err=True)
+            log.warning("interrupted", action="emergency")
+            if self.drone is not None:
+                self.drone.emergency()
+            if self.landing_task is not None:
+                self.landing_task.cancel()
+
+
+async def _fly(
+    *,
+    host: str,
+    sim_scenario: Any,
+    config: LandingConfig,
+    record_dir: Path | None,
+    status_line: bool,
+) -> int:
+    from ardrone_autoland.drone import Drone
+    from ardrone_autoland.mission import land_and_wait, run_landing
+    from ardrone_autoland.recorder import FlightRecorder, to_jsonable
+
+    loop = asyncio.get_running_loop()
+    interrupts = _Interrupts()
+    with contextlib.suppress(NotImplementedError):  # not on Windows' default loop
+        loop.add_signal_handler(signal.SIGINT, interrupts)
+        loop.add_signal_handler(signal.SIGTERM, interrupts)
+
+    async with contextlib.AsyncExitStack() as stack:
+        fake = None
+        if sim_scenario is not None:
+            from ardrone_autoland.sim.fake_drone import FakeDrone
+
+            fake = await stack.enter_async_context(FakeDrone("127.0.0.1", scenario=sim_scenario))
+            host = "127.0.0.1"
+            ports: dict[str, Any] = {
+                "at_port": fake.at_port,
+                "navdata_port": fake.navdata_port,
+                "video_port": fake.video_port,
+            }
+            log.info("fake_drone_started", **ports)
+        else:
+            ports = {}
+        recorder = None
+        if record_dir is not None:
+            recorder = FlightRecorder(
+                record_dir,
+                video=config.recorder.video,
+                draw_detection=config.recorder.draw_detection,
+            )
+            recorder.open(
+                {
+                    "config": to_jsonable(config),
+                    "host": host,
+                    "sim": sim_scenario is not None,
+                    "scenario": to_jsonable(sim_scenario) if sim_scenario is not None else None,
+                    "argv": sys.argv[1:],
+                }
+            )
+            stack.callback(recorder.close)
+        drone = await stack.enter_async_context(
+            Drone(host, navdata_timeout_s=config.mission.navdata_timeout_s, **ports)
+        )
+        interrupts.drone = drone
+        status = _StatusLine() if status_line else _StatusLog()
+        task = asyncio.create_task(run_landing(drone, config, recorder=recorder, on_update=status))
+        interrupts.landing_task = task
+        code: int
+        summary: dict[str, Any] = {"host": host, "sim": sim_scenario is not None}
+        try:
+            result = await task
+        except asyncio.CancelledError:
+            status.clear()
+            if interrupts.count >= 2:
+                _echo_result("emergency: motors cut by a second Ctrl-C")
+                summary.update(outcome="emergency", reason="second Ctrl-C")
+                code = EXIT_EMERGENCY
+            else:
+                landed = await _land_interruptible(drone, interrupts, config, land_and_wait)
+                if interrupts.count >= 2:
+                    _echo_result("emergency: motors cut by a second Ctrl-C")
+                    summary.update(outcome="emergency", reason="second Ctrl-C")
+                    code = EXIT_EMERGENCY
+                else:
+                    what = "landed" if landed else "land sent; landing not confirmed"
+                    _echo_result(f"interrupted: {what} (Ctrl-C)")
+                    summary.update(outcome="interrupted", reason="Ctrl-C", landed=landed)
+                    code = EXIT_INTERRUPTED
+        except LinkLostError as exc:
+            status.clear()
+            _echo_result(
+                f"link lost: {exc}. The drone's own watchdog hovers and then lands it "
+                "when it stops hearing commands; go and check on it."
+            )
+            summary.update(outcome="link_lost", reason=str(exc))
+            code = EXIT_LINK_LOST
+        except ArdroneError as exc:
+            status.clear()
+            _echo_result(f"error: {exc} (land was sent)")
+            summary.update(outcome="error", reason=str(exc))
+            code = EXIT_NOT_ON_MARKER
+        else:
+            status.clear()
+            truth_distance = _truth_distance_m(fake)
+            distance = truth_distance if truth_distance is not None else result.distance_m
+            source = "simulator ground truth" if truth_distance is not None else "vision"
+            on_marker = (
+                result.landed
+                and distance is not None
+                and distance <= config.marker.marker_size_m / 2.0
+            )
+            if result.landed and distance is not None:
+                _echo_result(
+                    f"landed {distance * 100:.1f} cm from the marker centre in "
+                    f"{result.duration_s:.1f} s ({source})"
+                )
+                if not on_marker:
+                    _echo_result("not on the marker: more than half its size from the centre")
+            elif result.landed:
+                _echo_result(f"landed in {result.duration_s:.1f} s (distance unknown)")
+            else:
+                _echo_result(f"aborted: {result.reason}")
+            summary.update(
+                outcome="landed" if result.landed else "aborted",
+                on_marker=on_marker,
+                distance_m=distance,
+                distance_source=source,
+                result=to_jsonable(result),
+            )
+            code = EXIT_LANDED if on_marker else EXIT_NOT_ON_MARKER
+        if recorder is not None:
+            recorder.write_summary({**summary, "exit_code": code})
+            click.echo(f"recording: {record_dir}", err=True)
+        return code
+
+
+async def _land_interruptible(
+    drone: Any, interrupts: _Interrupts, config: LandingConfig, land_and_wait: Any
+) -> bool:
+    """Land after the first Ctrl-C; a second one cancels this wait (emergency was sent)."""
+    current = asyncio.current_task()
+    interrupts.landing_task = current
+    try:
+        return bool(await land_and_wait(drone, config.mission.land_timeout_s))
+    except asyncio.CancelledError:
+        if current is not None:
+            current.uncancel()
+        return False
+
+
+def _truth_distance_m(fake: Any) -> float | None:
+    """Horizontal distance of the drone from the marker centre, from the simulator."""
+    if fake is None:
+        return None
+    truth = fake.truth
+    position = getattr(truth, "position_m", None)
+    if position is None:
+        return None
+    marker = truth.marker.position_m
+    return math.hypot(float(position[0]) - float(marker[0]), float(position[1]) - float(marker[1]))
+
+
+def _echo_result(text: str) -> None:
+    click.echo(text)
+
+
+class _StatusLog:
+    """Off a terminal: one structlog ``status`` line per second."""
+
+    def __init__(self) -> None:
+        self.last_s = -math.inf
+
+    def __call__(self, update: Any) -> None:
+        if update.t_s - self.last_s < 1.0:
+            return
+        self.last_s = update.t_s
+        log.info("status", **_status_fields(update))
+
+    def clear(self) -> None:
+        pass
+
+
+class _StatusLine:
+    """On a terminal: one line rewritten in place, at most 10 times a second."""
+
+    def __init__(self) -> None:
+        self.last_s = -math.inf
+        self.phase = ""
+        self.width = 0
+
+    def __call__(self, update: Any) -> None:
+        if update.phase != self.phase:
+            self.clear()
+            click.echo(f"{update.t_s:6.1f} s  phase {update.phase}", err=True)
+            self.phase = update.phase
+        if update.t_s - self.last_s < 0.1:
+            return
+        self.last_s = update.t_s
+        f = _status_fields(update)
+        pos = update.position_m
+        where = (
+            f"x {pos[0] * 100:+6.1f} y {pos[1] * 100:+6.1f} cm  h {pos[2]:4.2f} m"
+            if pos
+            else "position ?"
+        )
+        dist = f"{f['distance_cm']:5.1f} cm" if f["distance_cm"] is not None else "   ? cm"
+        battery = f"{f['battery_pct']:3.0f} %" if f["battery_pct"] is not None else "? %"
+        video = "VIDEO STALLED" if update.video_stalled else f"{update.fps:4.1f} fps"
+        text = (
+            f"{update.t_s:6.1f} s {update.phase:<9} {where}  to marker {dist}  {video}  "
+            f"battery {battery}  link {update.link_pct:3.0f} %"
+        )
+        self.width = max(self.width, len(text))
+        sys.stderr.write("\r" + text.ljust(self.width))
+        sys.stderr.flush()
+
+    def clear(self) -> None:
+        if self.width:
+            sys.stderr.write("\r" + " " * self.width + "\r")
+            sys.stderr.flush()
+            self.width = 0
+
+
+def _status_fields(update: Any) -> dict[str, Any]:
+    pos = update.position_m
+    return {
+        "t_s": round(update.t_s, 2),
+        "phase": update.phase,
+        "x_m": round(pos[0], 3) if pos else None,
+        "y_m": round(pos[1], 3) if pos else None,
+        "height_m": round(pos[2], 3) if pos else None,
+        "distance_cm": round(update.distance_m * 100, 1) if update.distance_m is not None else None,
+        "fps": round(update.fps, 1),
+        "battery_pct": update.battery_pct,
+        "link_pct": round(update.link_pct),
+        "video_stalled": update.video_stalled,
+    }

@@ -1,0 +1,217 @@
+"""``autoland plot DIR -o landing.png``: the paper's Fig. 20 for a recorded flight.
+
+Left: position from the IMU-driven estimate and from vision over time (x, y, height),
+and the velocity commands beside the measured velocity, with the landing phases as
+coloured bands. Right: the ground track over the marker. matplotlib is an optional extra.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+MISSING_MATPLOTLIB = (
+    "autoland plot needs matplotlib, an optional extra: pip install 'ardrone-autoland[plot]'"
+)
+
+PHASE_COLOURS = {
+    "APPROACH": "#d9e8fb",
+    "SEARCH": "#fde2c8",
+    "CENTER": "#d8f0d2",
+    "ALIGN": "#eadcf5",
+    "DESCEND": "#fff3b8",
+    "TOUCHDOWN": "#cfe9ea",
+    "ABORT": "#f7c6c6",
+}
+
+
+@click.command("plot")
+@click.argument("directory", type=click.Path(exists=True, file_okay=False, path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=Path("landing.png"),
+    show_default=True,
+    help="image file (png, pdf, svg: by extension)",
+)
+@click.option("--dpi", type=int, default=120, show_default=True)
+def command(directory: Path, output: Path, dpi: int) -> None:
+    """Plot the flight recorded in DIRECTORY (positions, commands, phases, ground track)."""
+    from ardrone_autoland.recorder import read_flight
+
+    try:
+        import matplotlib
+    except ImportError:
+        raise click.ClickException(MISSING_MATPLOTLIB) from None
+    matplotlib.use("Agg")  # files only; never needs a display
+    try:
+        flight = read_flight(directory)
+    except (OSError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from exc
+    series = flight_series(flight.records, flight.header)
+    if not series["tick_t"]:
+        raise click.ClickException(f"{directory}: the flight has no controller ticks to plot")
+    figure = plot_landing(series, title=str(directory))
+    figure.savefig(output, dpi=dpi)
+    click.echo(f"wrote {output}")
+
+
+def flight_series(records: Any, header: dict[str, Any]) -> dict[str, Any]:
+    """The time series of a flight log, times relative to the pilot's start."""
+    start = next((r["t_s"] for r in records if r.get("kind") == "start"), None)
+    if start is None:
+        start = next((r["t_s"] for r in records if r.get("t_s") is not None), 0.0)
+    s: dict[str, Any] = {
+        k: []
+        for k in (
+            "tick_t",
+            "est_x",
+            "est_y",
+            "est_z",
+            "cmd_roll",
+            "cmd_pitch",
+            "cmd_gaz",
+            "cmd_yaw",
+            "vis_t",
+            "vis_x",
+            "vis_y",
+            "vis_z",
+            "nav_t",
+            "nav_alt",
+            "nav_vx",
+            "nav_vy",
+            "phases",
+        )
+    }
+    last_t = 0.0
+    for r in records:
+        t = r.get("t_s")
+        if t is None:
+            continue
+        t = float(t) - start
+        last_t = max(last_t, t)
+        kind = r.get("kind")
+        if kind == "tick" and r.get("estimate"):
+            pos = r["estimate"]["position_m"]
+            cmd = r.get("command") or {}
+            s["tick_t"].append(t)
+            s["est_x"].append(pos[0])
+            s["est_y"].append(pos[1])
+            s["est_z"].append(pos[2])
+            moving = not (cmd.get("hover") or cmd.get("land") or cmd.get("emergency"))
+            for axis in ("roll", "pitch", "gaz", "yaw"):
+                value = cmd.get(axis) if moving else 0.0
+                s[f"cmd_{axis}"].append(math.nan if value is None else value)
+        elif kind == "detection" and r.get("observation"):
+            pos = r["observation"]["camera_position_m"]
+            s["vis_t"].append(float(r["capture_s"]) - start)
+            s["vis_x"].append(pos[0])
+            s["vis_y"].append(pos[1])
+            s["vis_z"].append(pos[2])
+        elif kind == "navdata":
+            reading = r["reading"]
+            s["nav_t"].append(t)
+            s["nav_alt"].append(reading["altitude_m"])
+            s["nav_vx"].append(reading["vx_m_s"])
+            s["nav_vy"].append(reading["vy_m_s"])
+        elif kind == "phase":
+            s["phases"].append((t, str(r["phase"])))
+    s["end_t"] = last_t
+    marker = (header.get("config") or {}).get("marker") or {}
+    s["marker_size_m"] = float(marker.get("marker_size_m", 0.13))
+    return s
+
+
+def plot_landing(s: dict[str, Any], *, title: str = "") -> Any:
+    """A matplotlib Figure in the style of the paper's Fig. 20, plus the ground track."""
+    from matplotlib import pyplot as plt
+
+    fig = plt.figure(figsize=(13, 9), layout="constrained")
+    grid = fig.add_gridspec(4, 2, width_ratios=(2.2, 1.0))
+    axes = [fig.add_subplot(grid[0, 0])]
+    axes += [fig.add_subplot(grid[i, 0], sharex=axes[0]) for i in range(1, 4)]
+    track = fig.add_subplot(grid[:, 1])
+
+    cm = 100.0
+    for ax, key, label in ((axes[0], "x", "x (cm)"), (axes[1], "y", "y (cm)")):
+        ax.plot(s["tick_t"], [v * cm for v in s[f"est_{key}"]], label="IMU + Kalman estimate")
+        ax.plot(s["vis_t"], [v * cm for v in s[f"vis_{key}"]], ".", ms=3, label="vision (marker)")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_ylabel(label)
+    axes[0].legend(loc="upper right", fontsize=8)
+
+    ax = axes[2]
+    ax.plot(s["tick_t"], s["est_z"], label="estimate")
+    ax.plot(s["vis_t"], s["vis_z"], ".", ms=3, label="vision")
+    ax.plot(s["nav_t"], s["nav_alt"], lw=0.8, alpha=0.7, label="sonar (navdata)")
+    ax.set_ylabel("height (m)")
+    ax.legend(loc="upper right", fontsize=8)
+
+    ax = axes[3]
+    ax.step(s["tick_t"], s["cmd_roll"], where="post", label="roll command")
+    ax.step(s["tick_t"], s["cmd_pitch"], where="post", label="pitch command")
+    ax.set_ylabel("command (-1..1)")
+    ax.set_xlabel("time (s)")
+    speed = ax.twinx()
+    speed.plot(s["nav_t"], s["nav_vy"], "--", lw=0.8, color="tab:blue", label="measured vy (right)")
+    speed.plot(
+        s["nav_t"],
+        [-v for v in s["nav_vx"]],
+        "--",
+        lw=0.8,
+        color="tab:orange",
+        label="measured -vx (back)",
+    )
+    speed.set_ylabel("body velocity (m/s)")
+    lines = ax.get_legend_handles_labels()
+    more = speed.get_legend_handles_labels()
+    ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right", fontsize=7)
+
+    bands = _phase_bands(s["phases"], s["end_t"])
+    for a in axes:
+        for t0, t1, phase in bands:
+            a.axvspan(t0, t1, color=PHASE_COLOURS.get(phase, "#eeeeee"), lw=0, zorder=-1)
+    for t0, t1, phase in bands:
+        if t1 - t0 > 0.03 * max(s["end_t"], 1e-9):
+            axes[0].text(
+                (t0 + t1) / 2,
+                1.02,
+                phase.lower(),
+                transform=axes[0].get_xaxis_transform(),
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
+
+    half = s["marker_size_m"] / 2.0 * cm
+    track.add_patch(
+        plt.Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=1.5, color="k")
+    )
+    track.plot([v * cm for v in s["est_x"]], [v * cm for v in s["est_y"]], label="estimate")
+    track.plot(
+        [v * cm for v in s["vis_x"]], [v * cm for v in s["vis_y"]], ".", ms=3, label="vision"
+    )
+    if s["est_x"]:
+        track.plot(s["est_x"][0] * cm, s["est_y"][0] * cm, "go", label="start")
+        track.plot(s["est_x"][-1] * cm, s["est_y"][-1] * cm, "rx", ms=9, label="end")
+    track.set_aspect("equal", adjustable="datalim")
+    track.set_xlabel("x (cm, marker frame)")
+    track.set_ylabel("y (cm)")
+    track.set_title("ground track over the marker", fontsize=10)
+    track.legend(loc="upper right", fontsize=8)
+    track.grid(True, lw=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    return fig
+
+
+def _phase_bands(phases: list[tuple[float, str]], end_t: float) -> list[tuple[float, float, str]]:
+    bands = []
+    for i, (t0, phase) in enumerate(phases):
+        t1 = phases[i + 1][0] if i + 1 < len(phases) else end_t
+        bands.append((t0, t1, phase))
+    return bands
