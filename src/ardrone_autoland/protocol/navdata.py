@@ -243,35 +243,41 @@ def _layout(tag: int, layout: tuple[_Field, ...]) -> Callable[[type[_T]], type[_
             code if code.endswith("s") else f"{math.prod(shape)}{code}" for _, code, shape in layout
         )
         st = struct.Struct(fmt)
-        counts = [1 if code.endswith("s") else math.prod(shape) for _, code, shape in layout]
+        # Per field: (start, end, row) into the flat unpacked tuple; row 0 = scalar,
+        # -1 = flat tuple, m > 0 = tuple of rows of m. Precomputed: this runs 200x/s.
+        plan: list[tuple[int, int, int]] = []
+        i = 0
+        for _, code, shape in layout:
+            n = 1 if code.endswith("s") else math.prod(shape)
+            plan.append((i, i + n, 0 if not shape else -1 if len(shape) == 1 else shape[1]))
+            i += n
+        scalars_only = all(row == 0 for _, _, row in plan)
 
         def parse(payload: bytes) -> NavdataOption:
             flat = st.unpack(payload)
-            kwargs: dict[str, Any] = {}
-            i = 0
-            for (name, _, shape), n in zip(layout, counts, strict=True):
-                chunk = flat[i : i + n]
-                i += n
-                if not shape:
-                    kwargs[name] = chunk[0]
-                elif len(shape) == 1:
-                    kwargs[name] = tuple(chunk)
+            if scalars_only:
+                return cls(*flat)
+            args: list[Any] = []
+            for a, b, row in plan:
+                if row == 0:
+                    args.append(flat[a])
+                elif row < 0:
+                    args.append(flat[a:b])
                 else:
-                    m = shape[1]
-                    kwargs[name] = tuple(tuple(chunk[j * m : (j + 1) * m]) for j in range(shape[0]))
-            return cls(**kwargs)
+                    args.append(tuple(flat[j : j + row] for j in range(a, b, row)))
+            return cls(*args)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
-            for name, _, shape in layout:
+            for (name, _, _), (_, _, row) in zip(layout, plan, strict=True):
                 value = getattr(option, name)
-                if not shape:
+                if row == 0:
                     flat.append(value)
-                elif len(shape) == 1:
+                elif row < 0:
                     flat.extend(value)
                 else:
-                    for row in value:
-                        flat.extend(row)
+                    for r in value:
+                        flat.extend(r)
             return st.pack(*flat)
 
         cls.TAG = tag
