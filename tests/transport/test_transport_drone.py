@@ -14,6 +14,7 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import pytest
 
@@ -212,12 +213,12 @@ async def test_keepalive_keeps_at_datagrams_flowing_with_one_sequence_counter() 
     async with FakePeer() as peer, peer.drone() as drone:
         drone.move(roll=0.25)
         start = len(peer.at_datagrams)
-        await asyncio.sleep(1.0)
+        await asyncio.sleep(0.6)
         times = [t for t, _ in peer.at_datagrams[start:]]
         gaps = [b - a for a, b in itertools.pairwise(times)]
-        # 30 ms period: ~33 datagrams a second. Bounds are loose for a loaded 2-core box,
-        # but without a keepalive there would be none at all in this second.
-        assert len(times) >= 15, len(times)
+        # 30 ms period: ~20 datagrams in 0.6 s. Bounds are loose for a loaded 2-core box,
+        # but without a keepalive there would be none at all in this window.
+        assert len(times) >= 9, len(times)
         assert max(gaps) < 0.25, max(gaps)
         assert sorted(gaps)[len(gaps) // 2] < 0.06
         # The keepalive repeats the current PCMD.
@@ -566,3 +567,42 @@ async def test_land_sent_on_keyboard_interrupt_when_flying_by_navdata() -> None:
         await asyncio.sleep(0.05)
         assert _refs_after(peer, t_exit).count(at.LAND) >= 3
         assert ardrone_tasks() == []
+
+
+async def test_drone_frames_from_video_port(fixtures_dir: Path) -> None:
+    data = (fixtures_dir / "real" / "pave-68.bin").read_bytes()
+
+    async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        try:
+            writer.write(data)
+            await writer.drain()
+            await asyncio.sleep(2.0)
+        except (asyncio.CancelledError, ConnectionError):
+            pass
+        finally:
+            writer.close()
+
+    server = await asyncio.start_server(serve, "127.0.0.1", 0)
+    video_port = server.sockets[0].getsockname()[1]
+    try:
+        async with FakePeer() as peer:
+            drone = Drone(
+                "127.0.0.1",
+                at_port=peer.at_port,
+                navdata_port=peer.navdata_port,
+                video_port=video_port,
+                video=False,
+            )
+            async with drone:
+                stream = drone.frames()  # starts the video channel
+                frame = await stream.receive(timeout_s=2.0)
+                assert frame.image.shape == (360, 640, 3)
+                assert frame.frame_number >= 245401  # from the capture
+                assert frame.received_s <= monotonic_s()
+                assert drone.stats.video_connections == 1
+            with pytest.raises(StopAsyncIteration):
+                await stream.__anext__()
+            assert ardrone_tasks() == []
+    finally:
+        server.close()
+        await server.wait_closed()
