@@ -22,6 +22,7 @@ import structlog
 from numpy.typing import NDArray
 
 from ardrone_autoland.vision.camera import CameraModel
+from ardrone_autoland.vision.corners import refine_corners_from_edges
 from ardrone_autoland.vision.pose import (
     CameraPose,
     choose_pose,
@@ -39,6 +40,7 @@ log = structlog.get_logger(__name__)
 
 FloatArray = NDArray[np.float64]
 PoseMethod = Literal["ippe_square", "epnp"]
+CornerRefinement = Literal["edges", "subpix"]
 
 
 def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
@@ -193,6 +195,7 @@ class MarkerDetector:
         reject_reprojection_error_px: float = 5.0,
         min_size_px: float = 20.0,
         corner_refinement_win_px: int = 5,
+        corner_refinement: CornerRefinement = "edges",
     ) -> None:
         if marker_size_m <= 0:
             raise ValueError("marker_size_m must be positive")
@@ -212,7 +215,12 @@ class MarkerDetector:
         params.cornerRefinementWinSize = corner_refinement_win_px
         params.cornerRefinementMinAccuracy = 0.01
         params.cornerRefinementMaxIterations = 50
-        self._aruco = cv2.aruco.ArucoDetector(aruco_dictionary(dictionary), params)
+        if corner_refinement not in ("edges", "subpix"):
+            raise ValueError(f"unknown corner refinement {corner_refinement!r}")
+        self.corner_refinement: CornerRefinement = corner_refinement
+        aruco_dict = aruco_dictionary(dictionary)
+        self._cells = int(aruco_dict.markerSize) + 2
+        self._aruco = cv2.aruco.ArucoDetector(aruco_dict, params)
         self._previous: dict[int, FloatArray] = {}
         self._scaled: dict[tuple[int, int], CameraModel] = {}
 
@@ -228,16 +236,33 @@ class MarkerDetector:
             self._scaled[(w, h)] = self.camera.scaled(w, h)
         return self._scaled[(w, h)]
 
-    def detect_corners(self, image: NDArray[np.uint8]) -> list[tuple[int, FloatArray]]:
-        """``(id, corners 4x2)`` of every decoded marker, sub-pixel refined."""
-        gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    def detect_corners(
+        self, image: NDArray[np.uint8], camera: CameraModel | None = None
+    ) -> list[tuple[int, FloatArray]]:
+        """``(id, corners 4x2)`` of every decoded marker, sub-pixel refined.
+
+        ArUco's cornerSubPix corners seed the edge-line refinement (see
+        :mod:`ardrone_autoland.vision.corners`); where that cannot run (an edge at the
+        image border, low contrast) the cornerSubPix corners are kept.
+        """
+        gray = (
+            image
+            if image.ndim == 2
+            else np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+        )
         corners, ids, _rejected = self._aruco.detectMarkers(gray)
         if ids is None:
             return []
-        return [
-            (int(i), np.asarray(c, dtype=np.float64).reshape(4, 2))
-            for i, c in zip(np.asarray(ids).ravel(), corners, strict=True)
-        ]
+        cam = camera if camera is not None else self._camera_for(image)
+        out = []
+        for i, c in zip(np.asarray(ids).ravel(), corners, strict=True):
+            pts = np.asarray(c, dtype=np.float64).reshape(4, 2)
+            if self.corner_refinement == "edges":
+                refined = refine_corners_from_edges(gray, pts, cam, cells=self._cells)
+                if refined is not None:
+                    pts = refined
+            out.append((int(i), pts))
+        return out
 
     def detect(
         self, image: NDArray[np.uint8], *, attitude_rad: tuple[float, float] | None = None
@@ -250,7 +275,7 @@ class MarkerDetector:
         whole pad is returned (``marker_id`` = the main marker's id).
         """
         camera = self._camera_for(image)
-        found = self.detect_corners(image)
+        found = self.detect_corners(image, camera)
         if self.pad is not None:
             obs = self._detect_pad(found, camera, image.shape, attitude_rad)
             return [] if obs is None else [obs]

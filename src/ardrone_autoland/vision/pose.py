@@ -118,19 +118,26 @@ def _valid(r: FloatArray, c: FloatArray) -> bool:
 
 
 def solve_ippe_square(
-    corners_px: FloatArray, camera: CameraModel, size_m: float
+    corners_px: FloatArray, camera: CameraModel, size_m: float, *, refine: bool = True
 ) -> list[CameraPose]:
-    """Both IPPE_SQUARE solutions (best reprojection error first), invalid ones dropped."""
+    """Both IPPE_SQUARE solutions (best reprojection error first), invalid ones dropped.
+
+    IPPE is closed-form and not a least-squares fit: with 0.05 px of corner noise on a
+    head-on marker it returns two poses tilted by about +-1.4 degrees whose reprojection
+    errors are ten times the noise. ``refine`` runs Levenberg-Marquardt from each, which
+    usually brings both to the level pose; they stay distinct when the ambiguity is real.
+    """
     obj = UNIT_SQUARE * size_m
     img = np.asarray(corners_px, dtype=np.float64).reshape(4, 1, 2)
-    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+    n, rvecs, tvecs, _errs = cv2.solvePnPGeneric(
         obj, img, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE
     )
     poses: list[CameraPose] = []
     for i in range(int(n)):
         r, c = pose_from_rvec_tvec(rvecs[i], tvecs[i])
         if _valid(r, c):
-            poses.append(CameraPose(r, c, float(np.asarray(errs).ravel()[i])))
+            pose = CameraPose(r, c, reprojection_error_px(obj, corners_px, camera, r, c))
+            poses.append(refine_pose(obj, corners_px, camera, pose) if refine else pose)
     poses.sort(key=lambda p: p.reprojection_error_px)
     return poses
 
@@ -141,14 +148,17 @@ def solve_planar(
     """Both IPPE solutions for any set of >= 4 coplanar points (z = 0), e.g. a marker pad."""
     obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
     img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
-    n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+    n, rvecs, tvecs, _errs = cv2.solvePnPGeneric(
         obj, img, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE
     )
     poses = []
     for i in range(int(n)):
         r, c = pose_from_rvec_tvec(rvecs[i], tvecs[i])
         if _valid(r, c):
-            poses.append(CameraPose(r, c, float(np.asarray(errs).ravel()[i])))
+            pose = CameraPose(
+                r, c, reprojection_error_px(object_points, image_points, camera, r, c)
+            )
+            poses.append(refine_pose(object_points, image_points, camera, pose))
     poses.sort(key=lambda p: p.reprojection_error_px)
     return poses
 

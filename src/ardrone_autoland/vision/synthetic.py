@@ -71,7 +71,6 @@ class SyntheticCamera:
         supersample: int = 2,
         floor_size_m: float = 4.0,
         seed: int = 0,
-        px_per_cell: int = 48,
     ) -> None:
         self.camera = camera
         self.supersample = supersample
@@ -83,16 +82,13 @@ class SyntheticCamera:
             if pad is not None
             else [(marker_id, marker_size_m, (0.0, 0.0))]
         )
-        # (texture, metres per texel, top-left texel centre in world)
-        self._markers: list[tuple[Image, float, tuple[float, float]]] = []
-        for mid, size, (cx, cy) in markers:
-            bits = marker_bits(dictionary, mid)
-            cells = bits.shape[0]
-            # Quiet zone: one cell for pad markers (they sit on the pad's white sheet).
-            tex = _texture(bits, px_per_cell, 1.0)
-            m_per_texel = size / (cells * px_per_cell)
-            half = tex.shape[0] * m_per_texel / 2
-            self._markers.append((tex, m_per_texel, (cx - half, cy + half)))
+        # Per marker: its bits, side and centre; textures are made on demand at the
+        # resolution each view needs (a mip level): never minified, because sampling a
+        # texture coarser than its texels aliases the edges off their true place.
+        self._markers: list[tuple[NDArray[np.uint8], float, tuple[float, float]]] = [
+            (marker_bits(dictionary, mid), size, (cx, cy)) for mid, size, (cx, cy) in markers
+        ]
+        self._textures: dict[tuple[int, int], Image] = {}
         self._h264: _H264RoundTrip | None = None
 
     def _homography(
@@ -115,6 +111,27 @@ class SyntheticCamera:
             ]
         )
         return k @ plane @ a
+
+    @staticmethod
+    def _cell_px(
+        k: FloatArray,
+        r_world_cam: FloatArray,
+        pos: FloatArray,
+        size_m: float,
+        centre: tuple[float, float],
+    ) -> float:
+        """Longest projected side of the marker in (supersampled) pixels."""
+        half = size_m / 2
+        pts = np.array(
+            [
+                [centre[0] + sx * half, centre[1] + sy * half, 0.0]
+                for sx, sy in ((-1, 1), (1, 1), (1, -1), (-1, -1))
+            ]
+        )
+        cam_pts = (pts - pos) @ np.asarray(r_world_cam)  # R^T (P - C), row-wise
+        z = np.maximum(cam_pts[:, 2], 1e-3)
+        uv = (cam_pts[:, :2] / z[:, None]) * np.array([k[0, 0], k[1, 1]])
+        return float(np.max(np.linalg.norm(uv - np.roll(uv, -1, axis=0), axis=1)))
 
     def render(
         self,
@@ -143,7 +160,19 @@ class SyntheticCamera:
             self._floor, h_floor, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
         )
         if with_marker:
-            for tex, m_per_texel, top_left in self._markers:
+            for index, (bits, size_m, (mx, my)) in enumerate(self._markers):
+                cells = bits.shape[0]
+                need = self._cell_px(k, r_world_cam, pos, size_m, (mx, my)) / cells
+                ppc = 4
+                while ppc < need and ppc < 256:
+                    ppc *= 2
+                tex = self._textures.get((index, ppc))
+                if tex is None:
+                    # One white cell of quiet zone (the rest of the sheet is white too).
+                    tex = self._textures.setdefault((index, ppc), _texture(bits, ppc, 1.0))
+                m_per_texel = size_m / (cells * ppc)
+                half = tex.shape[0] * m_per_texel / 2
+                top_left = (mx - half, my + half)
                 h = self._homography(k, r_world_cam, pos, m_per_texel, top_left)
                 cv2.warpPerspective(
                     tex,
