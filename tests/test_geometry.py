@@ -39,7 +39,9 @@ def test_body_rotation_matches_parrot_euler_order() -> None:
     enu_from_ned = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
     psi, theta, phi = 0.7, 0.1, -0.15
     expected = enu_from_ned @ g.rot_z(psi) @ g.rot_y(theta) @ g.rot_x(phi)
-    np.testing.assert_allclose(g.body_rotation_world(g.yaw_from_psi(psi), theta, phi), expected, atol=1e-12)
+    np.testing.assert_allclose(
+        g.body_rotation_world(g.yaw_from_psi(psi), theta, phi), expected, atol=1e-12
+    )
 
 
 @given(angles, tilts, tilts)

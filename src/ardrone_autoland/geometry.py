@@ -66,24 +66,21 @@ def wrap_angle(angle_rad: float) -> float:
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def camera_rotation_world(yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> FloatArray:
+def camera_rotation_world(
+    yaw_rad: float, roll_rad: float = 0.0, pitch_rad: float = 0.0
+) -> FloatArray:
     """Camera-to-world (marker) rotation ``Rz(yaw) @ diag(1,-1,-1) @ Rx(pitch) @ Ry(roll)``."""
     return rot_z(yaw_rad) @ DOWN @ rot_x(pitch_rad) @ rot_y(roll_rad)
 
 
 def camera_angles_from_rotation(r_world_cam: FloatArray) -> tuple[float, float, float]:
-    """Inverse of :func:`camera_rotation_world`: ``(yaw_rad, roll_rad, pitch_rad)``.
-
-    ``M = D^T Rz(yaw)^T R`` would need the yaw first; instead use that
-    ``R = Rz(yaw) D Rx(p) Ry(r)`` has third row ``-(Rx(p) Ry(r))[2]`` and so on.
-    """
+    """Inverse of :func:`camera_rotation_world`: ``(yaw_rad, roll_rad, pitch_rad)``."""
     r = np.asarray(r_world_cam, dtype=np.float64)
-    # A = Rx(p) Ry(r) = D^T Rz(-yaw) R; its first row is (cos r, 0, sin r) and its third
-    # column is (sin r, -sin p cos r, cos p cos r). The third row of R is -A[2].
-    a2 = -r[2]  # = A[2] = (-cos p sin r, sin p, cos p cos r)
+    # With A = Rx(pitch) Ry(roll), R = Rz(yaw) D A and the third row of Rz(yaw) D is
+    # (0, 0, -1), so R[2] = -A[2] = -(-cos p sin r, sin p, cos p cos r): no yaw in it.
+    a2 = -r[2]
     pitch = math.asin(max(-1.0, min(1.0, float(a2[1]))))
     roll = math.atan2(float(-a2[0]), float(a2[2]))
-    # First column of R: Rz(yaw) D A[:,0]; A[:,0] = (cos r, sin p sin r, -cos p sin r).
     a = rot_x(pitch) @ rot_y(roll)
     m = r @ a.T @ DOWN.T  # = Rz(yaw)
     yaw = math.atan2(float(m[1, 0]), float(m[0, 0]))
