@@ -54,7 +54,7 @@ CAMERA_CHANNELS: dict[str, str] = {"front": "0", "bottom": "1"}
 _COMMON_CATEGORIES = frozenset({"general", "network", "pic", "syslog"})
 
 _APPLICATION_NAME = "ardrone_autoland"
-_PROFILE_NAME = "ardrone_autoland"
+_PROFILE_NAME = "ardrone_autoland_pilot"
 
 
 _Predicate = Callable[[NavdataSample], bool]
