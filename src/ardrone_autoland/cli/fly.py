@@ -62,6 +62,9 @@ def _parse_target(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.command("fly")
 @click.option("--host", default="192.168.1.1", show_default=True, help="the drone's address")
 @click.option("--sim", is_flag=True, help="fly the built-in fake drone on 127.0.0.1")
+@click.option("--at-port", type=int, default=5556, show_default=True, help="drone's AT port")
+@click.option("--navdata-port", type=int, default=5554, show_default=True)
+@click.option("--video-port", type=int, default=5555, show_default=True)
 @click.option(
     "--config",
     "config_path",
@@ -94,6 +97,9 @@ def _parse_target(ctx: click.Context, param: click.Parameter, value: str | None)
 def command(
     host: str,
     sim: bool,
+    at_port: int,
+    navdata_port: int,
+    video_port: int,
     config_path: Path | None,
     camera_path: Path | None,
     marker_id: int | None,
@@ -127,6 +133,7 @@ def command(
     code = asyncio.run(
         _fly(
             host=host,
+            ports={"at_port": at_port, "navdata_port": navdata_port, "video_port": video_port},
             sim_scenario=scenario if sim else None,
             config=config,
             record_dir=recording,
@@ -200,6 +207,7 @@ class _Interrupts:
 async def _fly(
     *,
     host: str,
+    ports: dict[str, int],
     sim_scenario: Any,
     config: LandingConfig,
     record_dir: Path | None,
@@ -222,14 +230,12 @@ async def _fly(
 
             fake = await stack.enter_async_context(FakeDrone("127.0.0.1", scenario=sim_scenario))
             host = "127.0.0.1"
-            ports: dict[str, Any] = {
+            ports = {
                 "at_port": fake.at_port,
                 "navdata_port": fake.navdata_port,
                 "video_port": fake.video_port,
             }
             log.info("fake_drone_started", **ports)
-        else:
-            ports = {}
         recorder = None
         if record_dir is not None:
             recorder = FlightRecorder(
@@ -248,7 +254,13 @@ async def _fly(
             )
             stack.callback(recorder.close)
         drone = await stack.enter_async_context(
-            Drone(host, navdata_timeout_s=config.mission.navdata_timeout_s, **ports)
+            Drone(
+                host,
+                at_port=ports["at_port"],
+                navdata_port=ports["navdata_port"],
+                video_port=ports["video_port"],
+                navdata_timeout_s=config.mission.navdata_timeout_s,
+            )
         )
         interrupts.drone = drone
         status = _StatusLine() if status_line else _StatusLog()
