@@ -11,8 +11,9 @@ describes them (section 6, "AT commands"; section 7, "Navdata"):
 * A command whose sequence number is not above the last one received is ignored; a
   command with sequence number 1 resets the counter (a client that restarts starts at 1).
 * REF bit 9 is takeoff (level, not edge: the drone flies while it is set), bit 8 is the
-  emergency toggle (dynamics acts on its rising edge). The base bits are not checked:
-  several clients send only bit 9 or bit 8 and the drone obeys.
+  emergency toggle: each rising edge flips the latched emergency state (motors cut).
+  The base bits are not checked: several clients send only bit 9 or bit 8 and the drone
+  obeys.
 * CONFIG sets the command ACK bit (6) until the client sends ``CTRL 5,0``. With a
   multiconfig session active (``custom:session_id`` not ``00000000``) a CONFIG is applied
   only right after a ``CONFIG_IDS`` naming that session; otherwise it is dropped and not
@@ -120,11 +121,18 @@ class CommandState:
         self._pending_ids: at.ConfigIds | None = None
         self._takeoff = False
         self._emergency_bit = False
-        # A REF emergency pulse shorter than one physics step must still reach dynamics,
-        # which acts on the rising edge: hold it until motion() has reported it once.
-        self._emergency_pulse = False
+        # Latched: each rising edge of REF bit 8 toggles it (so even a pulse shorter than
+        # a physics step counts); dynamics cuts the motors while it is set.
+        self.emergency = False
         self._pcmd = at.HOVER
         self._link_landed = False
+
+    def assume_flying(self, now_s: float) -> None:
+        """Start as if a client had taken off and just sent its last command (airborne
+        scenarios): the drone keeps flying, and lands by the link-loss rule if nobody
+        takes over."""
+        self._takeoff = True
+        self.last_command_s = now_s
 
     # --- input -----------------------------------------------------------------------
 
@@ -179,8 +187,8 @@ class CommandState:
 
     def _apply_ref(self, ref: at.Ref) -> None:
         if ref.emergency and not self._emergency_bit:
-            self._emergency_pulse = True
-            log.info("emergency_bit_rising")
+            self.emergency = not self.emergency
+            log.info("emergency_toggled", emergency=self.emergency)
         self._emergency_bit = ref.emergency
         if not ref.takeoff:
             self._link_landed = False  # a land REF re-arms takeoff after a link-loss landing
@@ -220,9 +228,8 @@ class CommandState:
             yaw=pcmd.yaw,
             progressive=pcmd.progressive,
             fly=self._takeoff and not self._link_landed,
-            emergency=self._emergency_bit or self._emergency_pulse,
+            emergency=self.emergency,
         )
-        self._emergency_pulse = False
         silence_s = self.silence_s(now_s)
         lost = link_lost_command(command, silence_s, self.params)
         if lost is not command and command.fly and not lost.fly and not self._link_landed:

@@ -29,14 +29,13 @@ from dataclasses import dataclass, replace
 from types import TracebackType
 from typing import Any
 
-import numpy as np
 import structlog
 
-from ardrone_autoland.geometry import body_rotation_world
 from ardrone_autoland.protocol import at
 from ardrone_autoland.sim import navdata_out
 from ardrone_autoland.sim.commands import CommandState
 from ardrone_autoland.sim.dynamics import CtrlState, DynamicsParams, SimState, step
+from ardrone_autoland.sim.render import bottom_camera_rotation_world, front_camera_rotation_world
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorState, measure
 
@@ -44,12 +43,6 @@ log = structlog.get_logger(__name__)
 
 CONTROL_PORT = 5559  # TCP: the config file after AT*CTRL=4 (SDK 2.0 guide, section 7.1.3)
 MAX_CATCH_UP_STEPS = 40  # after a stall of the loop, simulate at most 0.2 s at once
-
-# Columns: the front camera's axes in the body frame (x_cam = right = y_body,
-# y_cam = down = z_body, z_cam = forward = x_body), OpenCV camera convention.
-FRONT_CAM_TO_BODY = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-# The bottom camera: x_cam = y_body, y_cam = -x_body, z_cam = z_body (geometry.CAM_TO_BODY).
-BOTTOM_CAM_TO_BODY = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,7 +136,7 @@ def markers_of(scenario: Scenario) -> tuple[MarkerTruth, ...]:
                 scenario.second_marker_id,
                 scenario.second_marker_size_m,
                 (x, y, 0.0),
-                0.0,
+                scenario.second_marker_yaw_rad,
                 scenario.marker_dictionary,
             )
         )
@@ -159,9 +152,8 @@ def initial_state(scenario: Scenario) -> SimState:
 
 def camera_pose(state: SimState, bottom: bool) -> tuple[tuple[float, float, float], Any]:
     """Camera position and camera-to-world rotation: the camera is rigid to the body."""
-    r_world_body = body_rotation_world(state.yaw_rad, state.theta_rad, state.phi_rad)
-    cam_to_body = BOTTOM_CAM_TO_BODY if bottom else FRONT_CAM_TO_BODY
-    return state.position_m, r_world_body @ cam_to_body
+    rotation = bottom_camera_rotation_world if bottom else front_camera_rotation_world
+    return state.position_m, rotation(state.yaw_rad, state.theta_rad, state.phi_rad)
 
 
 # Config keys that feed the flight model: key -> (params field, wire-to-SI factor).
@@ -276,6 +268,8 @@ class FakeDrone:
         self._loop = loop
         self._t0 = loop.time()
         self._state = replace(self._state, time_s=0.0, state_since_s=0.0)
+        if self.scenario.start_airborne:
+            self.commands.assume_flying(0.0)
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fake-drone-video")
         try:
             at_transport, _ = await loop.create_datagram_endpoint(
@@ -566,17 +560,17 @@ class FakeDrone:
         loop = self._loop
         sc = self.scenario
         rng = self._rng_video
-        # Imported here: the renderer and encoder (cv2, PyAV) are only needed with a client.
-        from ardrone_autoland.sim.video_out import VideoPipeline
-
-        pipeline = await loop.run_in_executor(self._executor, VideoPipeline, sc, self._markers)
         # The client may send bytes (some send 01 00 00 00); read them so EOF is seen.
         drain_task = self._spawn(_drain(reader))
         frame_period_s = 1.0 / sc.video_fps
-        next_s = loop.time()
         stall_until_s = -1.0
         last_due_s = 0.0
         try:
+            # Imported here: the encoder (PyAV) is only needed once a client connects.
+            from ardrone_autoland.sim.video_out import VideoPipeline
+
+            pipeline = await loop.run_in_executor(self._executor, VideoPipeline, sc)
+            next_s = loop.time()
             while self._video_writer is writer and not drain_task.done():
                 now = loop.time()
                 u_stall, u_drop, u_corrupt, u_jitter = rng.random(4)
@@ -598,15 +592,17 @@ class FakeDrone:
                     break
                 else:
                     bottom = self.commands.bottom_camera
-                    position_m, r_world_cam = camera_pose(self._state, bottom)
-                    timestamp_ms = int(self.now_s() * 1000.0)
+                    state = self._state  # the pose at this instant, rendered off the loop
+                    position_m, r_world_cam = camera_pose(state, bottom)
                     data = await loop.run_in_executor(
                         self._executor,
                         pipeline.frame,
                         position_m,
                         r_world_cam,
                         bottom,
-                        timestamp_ms,
+                        int(self.now_s() * 1000.0),
+                        state.velocity_m_s,
+                        state.yaw_rate_rad_s,
                     )
                     if self._video_writer is not writer:
                         break

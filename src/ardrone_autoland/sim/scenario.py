@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ardrone_autoland.sim.dynamics import DynamicsParams
+from ardrone_autoland.sim.render import DEFAULT_EFFECTS, RenderEffects
 from ardrone_autoland.sim.sensors import SensorParams
 
 # At 1 m the bottom camera sees about +-0.47 m across (320 px / fx 687.6); 2.5 m sideways
@@ -58,10 +59,12 @@ class Scenario:
         (0.6, 0.35), "second marker centre x y in the marker frame"
     )
     second_marker_size_m: float = _knob(0.13, "second marker size")
+    second_marker_yaw_rad: float = _knob(0.6, "second marker rotation about world z")
 
-    # --- physics and sensors (the owners' parameter sets) ----------------------------
+    # --- physics, sensors, image effects (their modules' parameter sets) -------------
     dynamics: DynamicsParams = field(default_factory=DynamicsParams)
     sensors: SensorParams = field(default_factory=SensorParams)
+    effects: RenderEffects = field(default_factory=lambda: DEFAULT_EFFECTS)
 
     # --- protocol rates and watchdogs (firmware behaviour) ----------------------------
     navdata_demo_rate_hz: float = _knob(15.0, "navdata rate with general:navdata_demo TRUE")
