@@ -1,0 +1,199 @@
+"""The fake drone's video encoder: H.264 like the AR.Drone 2.0 firmware, wrapped in PaVE.
+
+The 2.0 streams baseline H.264 at 640x360 (encoded as 640x368 macroblocks), 30 fps by
+default, no B-frames, an IDR frame every 15 frames (``video:codec_fps`` / the firmware's
+fixed GOP), one slice per frame; every IDR carries its SPS and PPS in-band, and the
+68-byte PaVE header states their sizes in ``header1_size`` / ``header2_size``. This module
+reproduces that with PyAV's libx264 in zero-latency mode (one packet out per image in,
+no look-ahead), so a decoder sees what it would see from a real drone.
+
+Blocking, CPU-bound code: the server calls it from a worker thread (or from the
+virtual-time harness directly).
+"""
+
+from __future__ import annotations
+
+from fractions import Fraction
+
+import av
+import av.video.codeccontext
+import numpy as np
+import structlog
+from numpy.typing import NDArray
+
+from ardrone_autoland.protocol.pave import FrameType, build_pave, h264_parameter_set_sizes
+
+log = structlog.get_logger(__name__)
+
+Image = NDArray[np.uint8]
+
+
+def split_nal_units(payload: bytes) -> list[bytes]:
+    """Annex-B access unit -> NAL units, each with its own start code (3 or 4 bytes)."""
+    starts = []
+    pos = payload.find(b"\x00\x00\x01")
+    while pos >= 0:
+        begin = pos - 1 if pos > 0 and payload[pos - 1] == 0 else pos
+        starts.append(begin)
+        pos = payload.find(b"\x00\x00\x01", pos + 3)
+    if not starts:
+        return [payload] if payload else []
+    ends = [*starts[1:], len(payload)]
+    return [payload[a:b] for a, b in zip(starts, ends, strict=True)]
+
+
+def _nal_type(nal: bytes) -> int:
+    off = 4 if nal.startswith(b"\x00\x00\x00\x01") else 3
+    return nal[off] & 0x1F if len(nal) > off else -1
+
+
+def strip_sei(payload: bytes) -> bytes:
+    """Drop SEI NAL units (type 6): x264 writes its version banner there, the 2.0 does not."""
+    return b"".join(n for n in split_nal_units(payload) if _nal_type(n) != 6)
+
+
+class H264Encoder:
+    """libx264 in the 2.0's configuration: ``encode(image) -> [(payload, is_idr), ...]``.
+
+    ``image`` is a BGR uint8 array of ``height`` x ``width``. With zero-latency settings
+    every call returns exactly one Annex-B access unit (start codes included); an IDR's
+    payload starts with the SPS and PPS. ``force_idr()`` makes the next frame an IDR
+    (the fake drone uses it when a new video client connects, so the client does not wait
+    up to half a second; the real firmware does not, so it is optional).
+    """
+
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 360,
+        fps: int = 30,
+        gop: int = 15,
+        *,
+        bitrate_kbps: int | None = None,
+        crf: int = 23,
+    ) -> None:
+        self.width = width
+        self.height = height
+        self.fps = fps
+        self.gop = gop
+        self._pts = 0
+        self._force_idr = False
+        codec = av.CodecContext.create("libx264", "w")
+        assert isinstance(codec, av.video.codeccontext.VideoCodecContext)
+        codec.width = width
+        codec.height = height
+        codec.pix_fmt = "yuv420p"
+        codec.time_base = Fraction(1, fps)
+        codec.framerate = Fraction(fps, 1)
+        codec.gop_size = gop
+        codec.max_b_frames = 0
+        # One thread: x264's sliced threads would cut each frame into several slices,
+        # and frame threads add latency; the 2.0 sends single-slice frames.
+        codec.thread_count = 1
+        options = {
+            "preset": "ultrafast",
+            "tune": "zerolatency",
+            "profile": "baseline",
+            "forced-idr": "1",
+            # Fixed GOP like the firmware: no scene-cut IDRs, keyint = min-keyint = gop.
+            "x264-params": f"keyint={gop}:min-keyint={gop}:scenecut=0:bframes=0:"
+            "repeat-headers=1:aud=0:sliced-threads=0",
+        }
+        if bitrate_kbps is None:
+            options["crf"] = str(crf)
+        else:
+            codec.bit_rate = bitrate_kbps * 1000
+        codec.options = options
+        codec.open()
+        self._codec = codec
+
+    def force_idr(self) -> None:
+        """Make the next encoded frame an IDR (with SPS/PPS)."""
+        self._force_idr = True
+
+    def encode(self, image: Image) -> list[tuple[bytes, bool]]:
+        """Encode one BGR image; returns ``[(annex_b_payload, is_idr)]`` (one entry)."""
+        if image.shape[:2] != (self.height, self.width) or image.dtype != np.uint8:
+            raise ValueError(
+                f"expected a {self.height}x{self.width} uint8 BGR image, got "
+                f"{image.shape} {image.dtype}"
+            )
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24")
+        frame = frame.reformat(format="yuv420p")
+        frame.pts = self._pts
+        frame.time_base = Fraction(1, self.fps)
+        if self._force_idr:
+            frame.pict_type = av.video.frame.PictureType.I
+            self._force_idr = False
+        self._pts += 1
+        return self._packets(self._codec.encode(frame))
+
+    def flush(self) -> list[tuple[bytes, bool]]:
+        """Drain the encoder (nothing is held back with zero-latency settings)."""
+        return self._packets(self._codec.encode(None))
+
+    @staticmethod
+    def _packets(packets: list[av.Packet]) -> list[tuple[bytes, bool]]:
+        return [(strip_sei(bytes(p)), bool(p.is_keyframe)) for p in packets]
+
+
+class PaveVideoSource:
+    """Images in, PaVE-framed H.264 out, numbered and timestamped like the 2.0's stream.
+
+    ``encode(image, timestamp_ms=None) -> list[bytes]``: one PaVE frame (68-byte header +
+    payload) per encoded access unit, ready to write to the video TCP socket.
+    ``frame_number`` counts from ``first_frame_number``; ``timestamp_ms`` defaults to
+    ``frame_number * 1000 / fps`` from the first frame (the server may pass its virtual
+    clock instead). IDR frames have ``frame_type`` 1 and their SPS / PPS sizes in
+    ``header1_size`` / ``header2_size``; the others are P frames (3) with 0 there.
+    """
+
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 360,
+        fps: int = 30,
+        gop: int = 15,
+        *,
+        first_frame_number: int = 0,
+        encoder: H264Encoder | None = None,
+    ) -> None:
+        self.encoder = encoder if encoder is not None else H264Encoder(width, height, fps, gop)
+        self.width = width
+        self.height = height
+        self.fps = fps
+        self.frame_number = first_frame_number
+        self._first = first_frame_number
+        self.bytes_sent = 0  # the firmware's stream_byte_position: payload bytes so far
+
+    def force_idr(self) -> None:
+        self.encoder.force_idr()
+
+    def encode(self, image: Image, *, timestamp_ms: int | None = None) -> list[bytes]:
+        out = []
+        for payload, is_idr in self.encoder.encode(image):
+            ts = (
+                timestamp_ms
+                if timestamp_ms is not None
+                else (self.frame_number - self._first) * 1000 // self.fps
+            )
+            sps, pps = h264_parameter_set_sizes(payload) if is_idr else (0, 0)
+            out.append(
+                build_pave(
+                    payload,
+                    frame_number=self.frame_number,
+                    timestamp_ms=ts,
+                    frame_type=FrameType.IDR if is_idr else FrameType.P,
+                    encoded_width=(self.width + 15) // 16 * 16,
+                    encoded_height=(self.height + 15) // 16 * 16,
+                    display_width=self.width,
+                    display_height=self.height,
+                    header_size=68,
+                    stream_byte_position=self.bytes_sent,
+                    header1_size=sps,
+                    header2_size=pps,
+                )
+            )
+            self.frame_number += 1
+            self.bytes_sent += len(payload)
+        return out
