@@ -1,0 +1,196 @@
+"""run_landing in-process against the fake drone, and the runner's pure helpers."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from ardrone_autoland.config import LandingConfig, config_from_dict
+from ardrone_autoland.control import LAND_COMMAND, Phase
+from ardrone_autoland.control import pilot as pilot_mod
+from ardrone_autoland.drone import Drone
+from ardrone_autoland.estimation import NavReading
+from ardrone_autoland.mission import (
+    MissionUpdate,
+    _Runner,
+    describe_abort,
+    preflight_problem,
+    run_landing,
+)
+from ardrone_autoland.recorder import FlightRecorder, read_flight, replay_flight
+from ardrone_autoland.sim.fake_drone import FakeDrone
+from ardrone_autoland.sim.scenario import Scenario
+
+
+def _reading(t: float, **kw: Any) -> NavReading:
+    base = dict(
+        time_s=t,
+        altitude_m=1.0,
+        vx_m_s=0.0,
+        vy_m_s=0.0,
+        vz_m_s=0.0,
+        theta_rad=0.0,
+        phi_rad=0.0,
+        psi_rad=0.0,
+    )
+    base.update(kw)
+    return NavReading(**base)  # type: ignore[arg-type]
+
+
+def _runner(config: LandingConfig | None = None) -> _Runner:
+    return _Runner(
+        drone=None,
+        config=config or LandingConfig(),
+        recorder=None,
+        on_update=None,
+        controller=None,
+        detector=None,
+        now=lambda: 100.0,
+    )
+
+
+def test_capture_time_uses_the_fastest_frame_as_reference() -> None:
+    config = config_from_dict({"mission": {"video_latency_s": 0.1}})
+    r = _runner(config)
+    # Drone clock 5000 ms at our 10.0 s: the fastest delivery so far.
+    first = SimpleNamespace(received_s=10.0, timestamp_ms=5000)
+    assert r.capture_time_s(first) == pytest.approx(9.9)
+    # 33 ms later on the drone, but it arrived 80 ms late: moved back by those 80 ms.
+    late = SimpleNamespace(received_s=10.113, timestamp_ms=5033)
+    assert r.capture_time_s(late) == pytest.approx(10.033 - 0.1)
+    # A frame faster than any before becomes the new reference.
+    fast = SimpleNamespace(received_s=10.03, timestamp_ms=5040)
+    assert r.capture_time_s(fast) == pytest.approx(10.03 - 0.1)
+    again = SimpleNamespace(received_s=10.2, timestamp_ms=5100)
+    assert r.capture_time_s(again) == pytest.approx(10.03 + 0.06 - 0.1)
+
+
+def test_attitude_for_detection_comes_from_the_reading_nearest_the_capture() -> None:
+    r = _runner()
+    assert r.attitude_at(1.0) is None
+    r.nav_history.extend(
+        [_reading(1.0, theta_rad=0.01, phi_rad=0.02), _reading(1.1, theta_rad=0.05, phi_rad=-0.03)]
+    )
+    # geometry: camera roll = -phi, pitch = theta.
+    assert r.attitude_at(1.02) == (-0.02, 0.01)
+    assert r.attitude_at(1.09) == (0.03, 0.05)
+
+
+def test_preflight_refuses_emergency_and_low_battery() -> None:
+    config = LandingConfig()
+    assert preflight_problem(_reading(0.0, battery_pct=80.0), config) is None
+    low = preflight_problem(_reading(0.0, battery_pct=12.0), config)
+    assert low is not None and "battery 12 %" in low
+    emergency = preflight_problem(_reading(0.0, emergency=True), config)
+    assert emergency is not None and "emergency" in emergency
+
+
+def test_abort_reasons_read_as_sentences() -> None:
+    config = pilot_mod.PilotConfig()
+    pilot = pilot_mod.initial_pilot(0.0, (0.0, 0.0, 1.0), config)
+    controller = dataclasses.replace(pilot.controller, start_s=1.0, last_seen_s=4.0)
+    pilot = dataclasses.replace(pilot, controller=controller, battery_pct=9.0)
+    assert describe_abort("marker_lost", pilot, 9.0) == "marker lost for 5.0 s"
+    assert describe_abort("battery_low", pilot, 9.0) == "battery low (9 %)"
+    assert describe_abort("timeout", pilot, 61.0) == "timeout after 60.0 s"
+
+
+# ------------------------------------------------------------- against the fake drone
+
+
+async def _with_drone(scenario: Scenario, body: Any) -> Any:
+    async with (
+        FakeDrone("127.0.0.1", scenario=scenario) as fake,
+        Drone(
+            "127.0.0.1",
+            at_port=fake.at_port,
+            navdata_port=fake.navdata_port,
+            video_port=fake.video_port,
+        ) as drone,
+    ):
+        return await body(fake, drone)
+
+
+async def test_refuses_to_take_off_below_the_battery_minimum() -> None:
+    config = config_from_dict({"mission": {"min_battery_pct": 101.0}})
+
+    async def body(fake: FakeDrone, drone: Drone) -> Any:
+        result = await run_landing(drone, config)
+        await asyncio.sleep(0.3)
+        assert not fake.truth.flying
+        return result
+
+    result = await _with_drone(Scenario(), body)
+    assert not result.landed and not result.airborne
+    assert result.reason.startswith("refused: battery")
+
+
+@pytest.mark.slow
+async def test_a_swapped_in_controller_drives_the_landing(tmp_path: Path) -> None:
+    """A user's controller wraps the pilot's tick; here it declares touchdown after 1 s."""
+    calls: list[float] = []
+
+    def my_controller(pilot: Any, now_s: float, config: Any) -> Any:
+        command, pilot = pilot_mod.tick(pilot, now_s, config)
+        calls.append(now_s)
+        if now_s - calls[0] > 1.0:
+            c = dataclasses.replace(pilot.controller, phase=Phase.TOUCHDOWN)
+            return LAND_COMMAND, dataclasses.replace(pilot, controller=c)
+        return command, pilot
+
+    updates: list[MissionUpdate] = []
+    recorder = FlightRecorder(tmp_path / "f", video=False).open({"config": {}})
+
+    async def body(fake: FakeDrone, drone: Drone) -> Any:
+        result = await run_landing(
+            drone,
+            LandingConfig(),
+            controller=my_controller,
+            recorder=recorder,
+            on_update=updates.append,
+        )
+        assert not fake.truth.flying and fake.truth.position_m[2] < 0.05
+        return result
+
+    try:
+        result = await _with_drone(Scenario(start_airborne=True), body)
+    finally:
+        recorder.close()
+    assert result.landed and result.reason == "landed"
+    assert result.airborne
+    assert len(calls) >= 10 and result.ticks == len(calls)
+    assert updates and updates[-1].phase == "TOUCHDOWN"
+    assert result.navdata_samples > 10
+    # The recording holds the pilot's inputs in order: the first tick that the swapped-in
+    # controller changed is where the plain pilot's replay differs, and not before.
+    flight = read_flight(tmp_path / "f")
+    report = replay_flight(flight, LandingConfig())
+    assert report.ticks == result.ticks
+    assert len(report.differences) >= 1
+    first_change = next(t for t in calls if t - calls[0] > 1.0)
+    assert report.differences[0].t_s == pytest.approx(first_change)
+
+
+@pytest.mark.slow
+async def test_an_exception_in_the_controller_lands_then_propagates() -> None:
+    def broken(pilot: Any, now_s: float, config: Any) -> Any:
+        raise ZeroDivisionError("bug in a user's controller")
+
+    async def body(fake: FakeDrone, drone: Drone) -> Any:
+        with pytest.raises(ZeroDivisionError, match="user's controller"):
+            await run_landing(drone, LandingConfig(), controller=broken)
+        # land was sent before the error left run_landing: the fake comes down.
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 10.0
+        while fake.truth.flying and loop.time() < deadline:
+            await asyncio.sleep(0.1)
+        assert not fake.truth.flying
+        assert not math.isnan(fake.truth.position_m[2])
+
+    await _with_drone(Scenario(start_airborne=True), body)
