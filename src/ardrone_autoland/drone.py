@@ -223,9 +223,12 @@ class Drone:
     @staticmethod
     async def _resolve(host: str) -> str:
         # Datagrams are matched against the drone's address, so compare numeric IPs.
-        infos = await asyncio.get_running_loop().getaddrinfo(
-            host, None, family=socket.AF_INET, type=socket.SOCK_DGRAM
-        )
+        try:
+            infos = await asyncio.get_running_loop().getaddrinfo(
+                host, None, family=socket.AF_INET, type=socket.SOCK_DGRAM
+            )
+        except OSError as exc:
+            raise LinkLostError(f"cannot resolve {host!r}: {exc}") from exc
         if not infos:
             raise LinkLostError(f"cannot resolve {host!r}")
         return str(infos[0][4][0])
