@@ -20,6 +20,12 @@ _EXPORTS: dict[str, str] = {
     "AtCommandError": "ardrone_autoland.errors",
     "LinkLostError": "ardrone_autoland.errors",
     "MissionAborted": "ardrone_autoland.errors",
+    "ConfigHandshakeError": "ardrone_autoland.errors",
+    "StreamClosedError": "ardrone_autoland.errors",
+    "Drone": "ardrone_autoland.drone",
+    "DroneStats": "ardrone_autoland.drone",
+    "NavdataSample": "ardrone_autoland.transport.navdata",
+    "VideoFrame": "ardrone_autoland.transport.video",
     "CameraModel": "ardrone_autoland.vision.camera",
 }
 
