@@ -176,7 +176,7 @@ def save_camera(
 def _load_opencv(p: Path) -> CameraModel:
     try:
         fs = cv2.FileStorage(str(p), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
+    except (cv2.error, SystemError) as exc:  # the binding wraps parse errors in SystemError
         raise CameraFileError(str(p), None, f"not valid OpenCV YAML: {exc}") from None
     if not fs.isOpened():
         raise CameraFileError(str(p), None, "not valid OpenCV YAML")

@@ -77,7 +77,7 @@ def refine_corners_from_edges(
         if np.dot(nrm, (a + b) / 2 - centre) < 0:
             nrm = -nrm  # outward, towards the quiet zone
         cell = length / cells
-        reach = float(np.clip(0.4 * cell, 1.5, 4.0))
+        reach = float(np.clip(0.3 * cell, 1.5, 4.0))
         n_samples = int(np.clip(length / 2.0, 6, 48))
         s = np.linspace(0.12, 0.88, n_samples)
         offsets = np.arange(-reach, reach + 1e-9, 0.25)

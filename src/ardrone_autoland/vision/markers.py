@@ -95,21 +95,31 @@ class LandingPad:
         cls,
         main_id: int = 7,
         main_size_m: float = 0.13,
-        small_size_m: float = 0.03,
-        gap_m: float = 0.01,
+        small_size_m: float = 0.02,
+        gap_m: float = 0.008,
+        per_side: int = 3,
         first_small_id: int = 100,
     ) -> LandingPad:
-        """The main marker ringed by 8 small ones (ids ``first_small_id`` .. +7).
+        """The main marker ringed by small ones: ``per_side`` along each edge plus the four
+        corners (ids from ``first_small_id``, clockwise from the top-left corner).
 
-        Below ~0.25 m the 13 cm marker no longer fits the 640x360 bottom image; the small
-        markers 1 cm outside its edge stay in view down to about 0.2 m.
+        Below ~0.25 m the 13 cm marker no longer fits the 640x360 bottom image; the ring,
+        ``gap_m`` outside its edge, stays partly in view down to about 0.2 m.
         """
         offset = main_size_m / 2 + gap_m + small_size_m / 2
-        ring = [(-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1), (-1, 0)]
-        small = tuple(
-            PadMarker(first_small_id + i, small_size_m, (dx * offset, dy * offset))
-            for i, (dx, dy) in enumerate(ring)
+        # Positions along one side, spread over the main marker's edge.
+        span = main_size_m - small_size_m
+        along = (
+            [0.0]
+            if per_side == 1
+            else [-span / 2 + i * span / (per_side - 1) for i in range(per_side)]
         )
+        ring: list[tuple[float, float]] = [(-offset, offset)]
+        ring += [(a, offset) for a in along] + [(offset, offset)]
+        ring += [(offset, -a) for a in along] + [(offset, -offset)]
+        ring += [(-a, -offset) for a in along] + [(-offset, -offset)]
+        ring += [(-offset, a) for a in along]
+        small = tuple(PadMarker(first_small_id + i, small_size_m, xy) for i, xy in enumerate(ring))
         return cls((PadMarker(main_id, main_size_m, (0.0, 0.0)), *small))
 
     @property
@@ -408,6 +418,15 @@ class MarkerDetector:
                     best = (size, chosen)
         if not ids or best is None:
             return None
+        # Far away, the small markers' corners are a few pixels apart and only add noise
+        # (measured: 1 m over the default pad, 0.5 mm worse with them): use markers of at
+        # least 1.5 x min_size_px, or the largest one if none is that big.
+        sizes = [_polygon_size_px(c) for c in imgs]
+        big_enough = 1.5 * self.min_size_px
+        keep = [i for i, sz in enumerate(sizes) if sz >= big_enough or sz == max(sizes)]
+        objs = [objs[i] for i in keep]
+        imgs = [imgs[i] for i in keep]
+        ids = [ids[i] for i in keep]
         obj_all = np.vstack(objs)
         img_all = np.vstack(imgs)
         pose: CameraPose | None

@@ -1,8 +1,9 @@
 """Rendered bottom-camera images of a marker (or pad) at a known pose, for tests and benches.
 
-A plane-to-image homography warps a high-resolution marker texture (with its white quiet
-zone) onto a textured floor, rendered ``supersample`` times larger and averaged down so
-edges are anti-aliased like a real sensor's; then optional lens blur, sensor noise and an
+A plane-to-image homography warps a marker texture (with its white quiet zone, at the mip
+level the view needs) onto a textured floor, rendered ``supersample`` times larger with a
+half-pixel optical blur and averaged down so edges are anti-aliased like a real sensor's
+(no phase-dependent edge shift); then optional lens blur, sensor noise and an
 H.264 round trip (PyAV libx264, as the drone compresses its stream). Pixel centres follow
 OpenCV (pixel (0, 0) centred at (0, 0)), so the rendered corners are where
 ``cv2.projectPoints`` puts them, to a small fraction of a pixel.
@@ -89,6 +90,12 @@ class SyntheticCamera:
             (marker_bits(dictionary, mid), size, (cx, cy)) for mid, size, (cx, cy) in markers
         ]
         self._textures: dict[tuple[int, int], Image] = {}
+        # A pad is printed on one white sheet: (x_min, x_max, y_min, y_max) with margin.
+        self._sheet: tuple[float, float, float, float] | None = None
+        if pad is not None:
+            x0, x1, y0, y1 = pad.extent_m()
+            margin = min(m.size_m for m in pad.markers) / 2
+            self._sheet = (x0 - margin, x1 + margin, y0 - margin, y1 + margin)
         self._h264: _H264RoundTrip | None = None
 
     def _homography(
@@ -159,12 +166,28 @@ class SyntheticCamera:
         out = cv2.warpPerspective(
             self._floor, h_floor, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT
         )
+        if with_marker and self._sheet is not None:
+            x0, x1, y0, y1 = self._sheet
+            white = np.full((8, 8), 255, dtype=np.uint8)
+            m_per = (x1 - x0) / 8
+            h_sheet = self._homography(k, r_world_cam, pos, m_per, (x0, y1))
+            h_sheet = h_sheet @ np.diag([1.0, (y1 - y0) / (x1 - x0), 1.0])
+            cv2.warpPerspective(
+                white,
+                h_sheet,
+                size,
+                dst=out,
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_TRANSPARENT,
+            )
         if with_marker:
             for index, (bits, size_m, (mx, my)) in enumerate(self._markers):
                 cells = bits.shape[0]
                 need = self._cell_px(k, r_world_cam, pos, size_m, (mx, my)) / cells
+                # The largest power of two not above the need: magnified by 1 to 2, so the
+                # bilinear ramp at each edge spans at least one sample (no aliasing).
                 ppc = 4
-                while ppc < need and ppc < 256:
+                while ppc * 2 <= need and ppc < 256:
                     ppc *= 2
                 tex = self._textures.get((index, ppc))
                 if tex is None:
@@ -182,6 +205,9 @@ class SyntheticCamera:
                     flags=cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_TRANSPARENT,
                 )
+        # A little optical blur before the pixel integration: a step blurred by sigma >=
+        # half a sample is sampled without phase error (Poisson summation: ~exp(-2 pi^2 s^2)).
+        out = cv2.GaussianBlur(out, (0, 0), 0.5 * s)
         if s > 1:
             out = cv2.resize(out, cam.size_px, interpolation=cv2.INTER_AREA)
         img: NDArray[np.float32] = np.asarray(out, dtype=np.float32)
