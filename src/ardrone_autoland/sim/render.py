@@ -296,6 +296,7 @@ class Renderer:
         self._floor = self._make_floor()
         self._markers = tuple(self._make_marker(m) for m in self.scene.markers)
         self._distort_maps = self._make_distortion_maps()
+        self._noise_bank: NDArray[np.float32] | None = None
         w, h = self._size
         self._image_corners = np.array(
             [[0.0, 0.0, 1.0], [w - 1.0, 0.0, 1.0], [w - 1.0, h - 1.0, 1.0], [0.0, h - 1.0, 1.0]]
@@ -486,7 +487,12 @@ class Renderer:
         s = self.supersample
         size_big = ((x1 - x0) * s, (y1 - y0) * s)
         hb = _translate(-s * x0, -s * y0) @ h_big
-        region = self._warp_floor(hb, size_big)
+        # The floor under the marker: the 1x floor upsampled (same pixel-centre convention
+        # as the supersampled grid) costs a quarter of a 2x warp, and the floor is soft
+        # texture; only the marker needs the extra resolution.
+        region = np.asarray(
+            cv2.resize(img[y0:y1, x0:x1], size_big, interpolation=cv2.INTER_LINEAR), np.uint8
+        )
         for other in self._markers:
             if other is not layer and self._roi(other.corners_world, c, r_wc) is None:
                 continue
@@ -572,12 +578,26 @@ class Renderer:
                 src = img.astype(np.float32) if out is None else out
                 out = np.asarray(cv2.GaussianBlur(src, (0, 0), rot_px / 2.0), np.float32)
         if effects.noise_std > 0.0 and rng is not None:
-            noise = rng.standard_normal(img.shape[:2], dtype=np.float32)
-            noise *= np.float32(effects.noise_std)
+            noise = self._noise(img.shape[:2], rng) * np.float32(effects.noise_std)
             out = (img.astype(np.float32) if out is None else out) + noise[..., None]
         if out is None:
             return img
         return np.asarray(np.clip(out + 0.5, 0, 255), np.uint8)
+
+    def _noise(self, shape: tuple[int, ...], rng: np.random.Generator) -> NDArray[np.float32]:
+        """Unit Gaussian noise for one frame: a random window into a precomputed bank.
+
+        Drawing 230 k normals per frame cost more than the rest of the render; windows at
+        random offsets of a few larger tiles are as good for a sensor-noise model and
+        still fully determined by ``rng``.
+        """
+        h, w = shape
+        if self._noise_bank is None or self._noise_bank.shape[1:] != (h + 64, w + 64):
+            bank_rng = np.random.default_rng(0x5EED)
+            self._noise_bank = bank_rng.standard_normal((4, h + 64, w + 64), dtype=np.float32)
+        k, dy, dx = (int(v) for v in rng.integers(0, (4, 64, 64)))
+        flip = self._noise_bank[k, dy : dy + h, dx : dx + w]
+        return flip if rng.integers(0, 2) else -flip
 
     def motion_blur_px(
         self,

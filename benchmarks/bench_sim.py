@@ -1,0 +1,223 @@
+"""Simulator throughput: `python benchmarks/bench_sim.py [--repeats N] [--seconds S]`.
+
+A script, not a test: the figures depend on the machine and its load (medians over
+``--repeats`` runs, with the spread (max - min) / median so a noisy, shared machine
+shows). Measured:
+
+* dynamics ``step`` calls per second (dt 5 ms, flying a progressive command) and sensor
+  ``measure`` calls per second;
+* bottom-camera render frames per second at 0.3 m (the marker fills the view: the
+  worst case, everything supersampled), 1 m and 2 m, with the default effects;
+* H.264 + PaVE encode frames per second, and render + encode together;
+* how many times faster than real time a socketless loop runs: dynamics + sensors at
+  200 Hz with render + encode at 30 fps (what the virtual-time landing harness does),
+  and the same loop without video.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ardrone_autoland.sim.dynamics import (
+    ActuatorCommand,
+    DynamicsParams,
+    SimState,
+    step,
+)
+from ardrone_autoland.sim.encoder import PaveVideoSource
+from ardrone_autoland.sim.render import (
+    DEFAULT_EFFECTS,
+    Renderer,
+    Scene,
+    bottom_camera_rotation_world,
+)
+from ardrone_autoland.sim.sensors import SensorParams, SensorState, measure
+from ardrone_autoland.vision.camera import CameraModel
+
+PHYSICS_HZ = 200
+VIDEO_FPS = 30
+
+
+@dataclass(frozen=True, slots=True)
+class Row:
+    name: str
+    unit: str
+    value: float
+    spread: float
+
+
+def median_rate(run: Callable[[], tuple[int, float]], repeats: int) -> tuple[float, float]:
+    """``run`` returns (units, seconds); median rate and relative spread over repeats."""
+    rates = []
+    for _ in range(repeats):
+        units, seconds = run()
+        rates.append(units / seconds)
+    med = statistics.median(rates)
+    return med, (max(rates) - min(rates)) / med if med else 0.0
+
+
+def bench_dynamics(n: int) -> tuple[int, float]:
+    params = DynamicsParams()
+    rng = np.random.default_rng(0)
+    state = SimState.hovering((0.0, 0.0, 1.0))
+    cmd = ActuatorCommand(pitch=-0.2, roll=0.1, progressive=True, fly=True)
+    start = time.perf_counter()
+    for i in range(n):
+        # Alternate commands now and then so the latency FIFO is exercised too.
+        state = step(state, cmd if (i // 50) % 2 else ActuatorCommand(fly=True), 0.005, params, rng)
+    return n, time.perf_counter() - start
+
+
+def bench_sensors(n: int) -> tuple[int, float]:
+    params = SensorParams()
+    rng = np.random.default_rng(0)
+    state = SimState.hovering((0.0, 0.0, 1.0))
+    sensor_state = SensorState()
+    start = time.perf_counter()
+    for _ in range(n):
+        _, sensor_state = measure(state, sensor_state, params, rng)
+    return n, time.perf_counter() - start
+
+
+def poses(
+    n: int, height_m: float
+) -> list[tuple[np.ndarray, np.ndarray, tuple[float, float, float]]]:
+    """A gently moving camera above the marker."""
+    out = []
+    for i in range(n):
+        t = i / VIDEO_FPS
+        c = np.array([0.01 * np.sin(t), 0.01 * np.cos(t), height_m])
+        r = bottom_camera_rotation_world(0.02 * t, 0.02 * np.sin(3 * t), 0.02 * np.cos(2 * t))
+        out.append((c, r, (0.05, 0.02, 0.0)))
+    return out
+
+
+def bench_render(renderer: Renderer, height_m: float, n: int) -> tuple[int, float]:
+    rng = np.random.default_rng(0)
+    ps = poses(n, height_m)
+    start = time.perf_counter()
+    for c, r, v in ps:
+        renderer.render(c, r, effects=DEFAULT_EFFECTS, velocity_m_s=v, rng=rng)
+    return n, time.perf_counter() - start
+
+
+def bench_encode(images: list[np.ndarray]) -> tuple[int, float]:
+    source = PaveVideoSource()
+    start = time.perf_counter()
+    for img in images:
+        source.encode(img)
+    return len(images), time.perf_counter() - start
+
+
+def bench_render_encode(renderer: Renderer, n: int) -> tuple[int, float]:
+    rng = np.random.default_rng(0)
+    source = PaveVideoSource()
+    ps = poses(n, 1.0)
+    start = time.perf_counter()
+    for c, r, v in ps:
+        source.encode(renderer.render(c, r, effects=DEFAULT_EFFECTS, velocity_m_s=v, rng=rng))
+    return n, time.perf_counter() - start
+
+
+def bench_loop(renderer: Renderer | None, sim_seconds: float) -> tuple[int, float]:
+    """Socketless closed loop in virtual time; returns (virtual ms, wall s): rate = x RT/1000."""
+    params = DynamicsParams()
+    sparams = SensorParams()
+    rng_d, rng_s, rng_v = (np.random.default_rng(k) for k in range(3))
+    state = SimState.initial()
+    sensor_state = SensorState()
+    source = PaveVideoSource() if renderer is not None else None
+    dt = 1.0 / PHYSICS_HZ
+    next_frame_s = 0.0
+    steps = round(sim_seconds * PHYSICS_HZ)
+    start = time.perf_counter()
+    for i in range(steps):
+        t = i * dt
+        # Take off, then a crude P-controller back to the marker: a realistic mix of modes.
+        if t < 4.0:
+            cmd = ActuatorCommand(fly=True)
+        else:
+            x, y, _ = state.position_m
+            cmd = ActuatorCommand(
+                roll=float(np.clip(-0.5 * x, -0.2, 0.2)),
+                pitch=float(np.clip(0.5 * y, -0.2, 0.2)),
+                progressive=True,
+                fly=True,
+            )
+        state = step(state, cmd, dt, params, rng_d)
+        _, sensor_state = measure(state, sensor_state, sparams, rng_s)
+        if renderer is not None and source is not None and t >= next_frame_s - 1e-9:
+            next_frame_s += 1.0 / VIDEO_FPS
+            r = bottom_camera_rotation_world(state.yaw_rad, state.theta_rad, state.phi_rad)
+            img = renderer.render(
+                state.position_m,
+                r,
+                effects=DEFAULT_EFFECTS,
+                velocity_m_s=state.velocity_m_s,
+                yaw_rate_rad_s=state.yaw_rate_rad_s,
+                rng=rng_v,
+            )
+            source.encode(img)
+    wall = time.perf_counter() - start
+    return round(sim_seconds * 1000), wall
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=10.0, help="virtual seconds per loop run")
+    args = ap.parse_args(argv)
+    repeats = args.repeats
+
+    camera = CameraModel.ardrone2_bottom()
+    t0 = time.perf_counter()
+    renderer = Renderer(camera, Scene())
+    build_s = time.perf_counter() - t0
+    rows: list[Row] = []
+
+    v, s = median_rate(lambda: bench_dynamics(20000), repeats)
+    rows.append(Row("dynamics step (dt 5 ms)", "steps/s", v, s))
+    v, s = median_rate(lambda: bench_sensors(20000), repeats)
+    rows.append(Row("sensors measure", "calls/s", v, s))
+    for h in (0.3, 1.0, 2.0):
+        v, s = median_rate(functools.partial(bench_render, renderer, h, 90), repeats)
+        rows.append(Row(f"render bottom cam at {h} m (+effects)", "frames/s", v, s))
+    images = [
+        renderer.render(
+            c, r, effects=DEFAULT_EFFECTS, velocity_m_s=vel, rng=np.random.default_rng(0)
+        )
+        for c, r, vel in poses(90, 1.0)
+    ]
+    v, s = median_rate(lambda: bench_encode(images), repeats)
+    rows.append(Row("H.264 + PaVE encode 640x360", "frames/s", v, s))
+    v, s = median_rate(lambda: bench_render_encode(renderer, 90), repeats)
+    rows.append(Row("render + encode at 1 m", "frames/s", v, s))
+    v, s = median_rate(lambda: bench_loop(None, args.seconds), repeats)
+    rows.append(Row("loop: dynamics+sensors 200 Hz", "x real time", v / 1000.0, s))
+    v, s = median_rate(lambda: bench_loop(renderer, args.seconds), repeats)
+    rows.append(Row("loop: + render/encode 30 fps", "x real time", v / 1000.0, s))
+
+    print(
+        f"# bench_sim: {platform.python_implementation()} {platform.python_version()}, "
+        f"{platform.machine()}, {os.cpu_count()} CPUs, repeats={repeats}, "
+        f"renderer build {build_s * 1000:.0f} ms"
+    )
+    print("| what | median | unit | spread |")
+    print("|---|---:|---|---:|")
+    for row in rows:
+        print(f"| {row.name} | {row.value:,.1f} | {row.unit} | {row.spread * 100:.0f} % |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
