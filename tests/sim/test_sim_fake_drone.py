@@ -8,6 +8,7 @@ import dataclasses
 import cv2
 import pytest
 
+from ardrone_autoland.drone import Drone
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Time, parse_navdata
 from ardrone_autoland.protocol.pave import PaveFramer
@@ -389,3 +390,62 @@ async def test_emergency_drops_the_video_connection(
         assert not fake_drone.video_connected
     finally:
         writer.close()
+
+
+# --- our own client (drone.py) against the fake -----------------------------------------
+
+
+async def _until_state(drone: Drone, wanted: CtrlState, timeout_s: float) -> bool:
+    stream = drone.navdata()
+    try:
+        async with asyncio.timeout(timeout_s):
+            while True:
+                sample = await stream.__anext__()
+                demo = sample.navdata.demo
+                if demo is not None and demo.ctrl_state is wanted:
+                    return True
+    except TimeoutError:
+        return False
+    finally:
+        await stream.aclose()
+
+
+@pytest.mark.parametrize("fake_drone", [Scenario(dynamics=QUICK)], indirect=True)
+async def test_our_drone_client_handshakes_flies_and_lands(fake_drone: FakeDrone) -> None:
+    async with Drone(
+        "127.0.0.1",
+        at_port=fake_drone.at_port,
+        navdata_port=fake_drone.navdata_port,
+        video_port=fake_drone.video_port,
+        local_host="127.0.0.1",
+    ) as drone:
+        # Entering did the navdata_demo handshake (CONFIG, ACK bit, CTRL 5, ACK cleared).
+        assert fake_drone.commands.navdata_configured
+        assert fake_drone.config["general:navdata_demo"] == "TRUE"
+        assert not fake_drone.commands.ack
+        await drone.use_camera("bottom")  # a session key: multiconfig ids first
+        assert fake_drone.config["custom:session_id"] == drone.session_id
+        assert fake_drone.commands.bottom_camera
+        assert fake_drone.commands.stats.ignored_config == 0
+
+        drone.takeoff()
+        assert await _until_state(drone, CtrlState.HOVERING, 5.0)
+        assert drone.flying
+        sample = drone.navdata_latest
+        assert sample is not None and sample.navdata.demo is not None
+        assert sample.navdata.demo.altitude_m == pytest.approx(1.0, abs=0.1)
+
+        frames = drone.frames()
+        try:
+            async with asyncio.timeout(5.0):
+                seen = [await frames.__anext__() for _ in range(3)]
+        finally:
+            await frames.aclose()
+        assert all(f.image.shape[:2] == (360, 640) for f in seen)
+        assert seen[0].frame_number < seen[1].frame_number < seen[2].frame_number
+        assert fake_drone.stats.video_clients >= 1
+
+        drone.land()
+        assert await _until_state(drone, CtrlState.LANDED, 5.0)
+    assert fake_drone.truth.ctrl_state is CtrlState.LANDED
+    assert fake_drone.truth.position_m[2] == 0.0
