@@ -71,12 +71,20 @@ def test_search_finds_or_gives_up() -> None:
 
 
 def test_center_to_align_or_descend() -> None:
-    centred = obs(5.0, pos=(0.02, -0.03, 1.0), vel=(0.01, 0.0, 0.0), yaw=0.3, fix_s=4.95)
+    centred = obs(5.0, pos=(0.02, -0.03, 1.0), vel=(0.01, 0.0, 0.0), yaw=1.0, fix_s=4.95)
     _, s = step(at(Phase.CENTER, 4.0), centred, CFG)
     assert s.phase is Phase.ALIGN
     aligned = replace(centred, estimate=replace(centred.estimate, yaw_rad=0.01))
     _, s = step(at(Phase.CENTER, 4.0), aligned, CFG)
     assert s.phase is Phase.DESCEND
+    # Nearly aligned (within descend_yaw_tolerance_rad) also descends; the paper's strict
+    # order (align to 0.05 rad first) is descend_yaw_tolerance_rad = 0.
+    nearly = replace(centred, estimate=replace(centred.estimate, yaw_rad=0.2))
+    _, s = step(at(Phase.CENTER, 4.0), nearly, CFG)
+    assert s.phase is Phase.DESCEND
+    strict = ControllerConfig(descend_yaw_tolerance_rad=0.0)
+    _, s = step(at(Phase.CENTER, 4.0), nearly, strict)
+    assert s.phase is Phase.ALIGN
     # Centred in position but still moving: stay in CENTER.
     moving = replace(aligned, estimate=replace(aligned.estimate, velocity_m_s=(0.06, 0.0, 0.0)))
     _, s = step(at(Phase.CENTER, 4.0), moving, CFG)
@@ -84,14 +92,14 @@ def test_center_to_align_or_descend() -> None:
 
 
 def test_align_turns_the_right_way_and_hands_over() -> None:
-    # World yaw +0.3 (CCW of target): turn clockwise = PCMD yaw > 0.
-    cmd, s = step(at(Phase.ALIGN, 4.0), obs(5.0, yaw=0.3, fix_s=4.95), CFG)
-    assert s.phase is Phase.ALIGN and cmd.yaw > 0
-    cmd, s = step(at(Phase.ALIGN, 4.0), obs(5.0, yaw=-0.3, fix_s=4.95), CFG)
+    # World yaw +0.8 (CCW of target): turn clockwise = PCMD yaw > 0.
+    cmd, s = step(at(Phase.ALIGN, 4.0), obs(5.0, yaw=0.8, fix_s=4.95), CFG)
+    assert s.phase is Phase.ALIGN and cmd.yaw > 0 and cmd.gaz == 0.0
+    cmd, s = step(at(Phase.ALIGN, 4.0), obs(5.0, yaw=-0.8, fix_s=4.95), CFG)
     assert cmd.yaw < 0
     _, s = step(at(Phase.ALIGN, 4.0), obs(5.0, yaw=0.01, fix_s=4.95), CFG)
     assert s.phase is Phase.DESCEND
-    _, s = step(at(Phase.ALIGN, 4.0), obs(5.0, pos=(0.15, 0.0, 1.0), yaw=0.3, fix_s=4.95), CFG)
+    _, s = step(at(Phase.ALIGN, 4.0), obs(5.0, pos=(0.15, 0.0, 1.0), yaw=0.8, fix_s=4.95), CFG)
     assert s.phase is Phase.CENTER
 
 
@@ -104,15 +112,34 @@ def test_descend_goes_down_recenters_and_touches_down() -> None:
     # ...beyond it, back to CENTER.
     _, s = step(at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.12, 0.0, 1.0), fix_s=4.95), CFG)
     assert s.phase is Phase.CENTER
-    _, s = step(at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.0, 0.0, 0.5), yaw=0.4, fix_s=4.95), CFG)
+    # A yaw error within descend_yaw_tolerance keeps descending while the yaw PID turns.
+    cmd, s = step(at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.0, 0.0, 0.8), yaw=0.3, fix_s=4.95), CFG)
+    assert s.phase is Phase.DESCEND and cmd.gaz < 0 and cmd.yaw > 0
+    _, s = step(at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.0, 0.0, 0.5), yaw=0.6, fix_s=4.95), CFG)
     assert s.phase is Phase.ALIGN
+    # The default, as in the paper: motors off below 0.2 m.
     cmd, s = step(at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.0, 0.0, 0.19), fix_s=4.95), CFG)
-    assert s.phase is Phase.TOUCHDOWN and cmd.land
+    assert s.phase is Phase.TOUCHDOWN and cmd.emergency
     cmd, s = step(s, obs(5.1, pos=(0.0, 0.0, 0.1)), CFG)
-    assert s.phase is Phase.TOUCHDOWN and cmd.land and s.done
-    cut = ControllerConfig(touchdown_cut_motors=True)
-    cmd, _ = step(s, obs(5.2), cut)
-    assert cmd.emergency
+    assert s.phase is Phase.TOUCHDOWN and cmd.emergency and s.done
+    soft = ControllerConfig(touchdown_cut_motors=False)
+    cmd, _ = step(s, obs(5.2), soft)
+    assert cmd.land
+
+
+def test_blind_end_of_descent() -> None:
+    # Below blind_altitude_m the marker no longer fits in the image: keep descending on
+    # the filter, do not search.
+    s = at(Phase.DESCEND, 4.0, last_seen_s=4.0, marker_ever_seen=True)
+    cmd, s2 = step(s, obs(4.0 + CFG.marker_lost_s + 1.0, pos=(0.01, 0.0, 0.3), fix_s=4.0), CFG)
+    assert s2.phase is Phase.DESCEND and cmd.gaz < 0 and not cmd.hover
+    _, s3 = step(s2, obs(7.5, pos=(0.01, 0.0, 0.15), fix_s=4.0), CFG)
+    assert s3.phase is Phase.TOUCHDOWN
+    # Misaligned near the floor: stop descending until the yaw PID has finished.
+    cmd, s4 = step(s, obs(5.0, pos=(0.0, 0.0, 0.3), yaw=0.2, fix_s=4.0), CFG)
+    assert s4.phase is Phase.DESCEND and cmd.gaz == 0.0 and cmd.yaw > 0
+    _, s5 = step(s, obs(5.0, pos=(0.0, 0.0, 0.15), yaw=0.2, fix_s=4.0), CFG)
+    assert s5.phase is Phase.DESCEND
 
 
 def test_marker_lost_hovers_then_searches() -> None:

@@ -19,9 +19,11 @@ from ardrone_autoland.geometry import wrap_angle
 Strategy = Literal["slicing", "pid"]
 STRATEGIES: tuple[str, ...] = ("slicing", "pid")
 
-# Position PID of APPROACH and of the "pid" strategy: outputs a velocity set-point in m/s.
+# APPROACH's position PID: outputs a velocity set-point in m/s for the velocity loop.
 APPROACH_PID = PidConfig(kp=0.8, ki=0.0, kd=0.0, output_limit=0.5)
-XY_PID = PidConfig(kp=1.0, ki=0.1, kd=0.0, output_limit=0.35, integral_limit=0.3)
+# The "pid" strategy's position PID: PCMD tilt per metre (eqs. 20-21), derivative on the
+# filtered velocity. Tuned like a hand-tuned PID would be: brisk, lightly damped.
+XY_PID = PidConfig(kp=0.5, ki=0.05, kd=0.25, output_limit=0.35, integral_limit=0.3)
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,14 +59,26 @@ class ControllerConfig:
     hold_max_speed_m_s: float = 0.08
     yaw_pid: PidConfig = YAW_PID
     altitude_pid: PidConfig = ALTITUDE_PID
-    descend_setpoint_m: float = 0.0  # the paper descends towards z = 0
+    # The paper descends towards z = 0, which slows down to a crawl near the floor; aiming
+    # below it keeps the PID (and its gains) but arrives in about half the time.
+    descend_setpoint_m: float = -0.4
+    # DESCEND starts once the yaw error is below this (the paper waits for the 0.05 rad
+    # alignment; turning about the centred camera keeps the marker in view, so descending
+    # while the yaw PID finishes is safe). Touchdown still waits for alignment.
+    descend_yaw_tolerance_rad: float = 0.35
+    # Below this the marker no longer fits in the image (13 cm at 0.3 m fills the 360 px
+    # height): keep descending on the filter instead of searching.
+    blind_altitude_m: float = 0.4
     min_descent_gaz: float = 0.0  # 0 = the paper's pure PID; e.g. 0.25 = at least 25 %
     # Velocity loop turning a world velocity set-point into PCMD tilt:
     # tilt = ff * v_des + kp * (v_des - v), in PCMD units per m/s, limited to max_tilt.
     velocity_ff: float = 0.25
-    velocity_kp: float = 0.35
+    velocity_kp: float = 0.8
     max_tilt: float = 0.35
-    touchdown_cut_motors: bool = False  # True: emergency (motors off) instead of land
+    # The paper turns the motors off below the touchdown height (the AR.Drone is built to
+    # drop 20 cm): the firmware's landing manoeuvre would drift for half a second in the
+    # ground effect first. False sends a normal land command instead.
+    touchdown_cut_motors: bool = True
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGIES:
@@ -186,24 +200,34 @@ def transition(
             )
             return enter(state, Phase.ABORT, now, why)
         return state
-    # CENTER, ALIGN, DESCEND need the marker.
+    # CENTER, ALIGN, DESCEND need the marker, except at the end of a descent.
+    blind = phase is Phase.DESCEND and z < config.blind_altitude_m
+    aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
+    if blind:
+        if z < config.touchdown_altitude_m and aligned:
+            return enter(state, Phase.TOUCHDOWN, now)
+        return state
     if unseen_s > config.marker_lost_s:
         return enter(state, Phase.SEARCH, now)
     if not seen:
         return state  # coast on the filter a little; the command hovers
-    aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
+    may_descend = abs(yaw_error(obs, config)) < max(
+        config.descend_yaw_tolerance_rad, config.align_tolerance_rad
+    )
     if phase is Phase.CENTER:
         if is_centred(obs, config, config.center_tolerance_m):
-            return enter(state, Phase.DESCEND if aligned else Phase.ALIGN, now)
+            return enter(state, Phase.DESCEND if may_descend else Phase.ALIGN, now)
         return state
     if not is_centred_loose(obs, config):
         return enter(state, Phase.CENTER, now)
     if phase is Phase.ALIGN:
-        return enter(state, Phase.DESCEND, now) if aligned else state
+        return enter(state, Phase.DESCEND, now) if may_descend else state
     # DESCEND
-    if z < config.touchdown_altitude_m:
+    if z < config.touchdown_altitude_m and aligned:
         return enter(state, Phase.TOUCHDOWN, now)
-    if abs(yaw_error(obs, config)) > 3.0 * config.align_tolerance_rad:
+    if abs(yaw_error(obs, config)) > 1.5 * max(
+        config.descend_yaw_tolerance_rad, config.align_tolerance_rad
+    ):
         return enter(state, Phase.ALIGN, now)
     return state
 

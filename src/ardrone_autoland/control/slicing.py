@@ -24,11 +24,13 @@ from dataclasses import dataclass
 @dataclass(frozen=True, slots=True)
 class SlicingConfig:
     k_velocity: float = 1.0  # eqs. 24-25: (m/s) per m of error
-    k_time: float = 2.5  # eqs. 28-29: s per m of error
-    max_speed_m_s: float = 0.35
-    min_speed_m_s: float = 0.06  # below this the drone does not overcome its own hover loop
+    k_time: float = 4.0  # eqs. 28-29: s per m of error
+    max_speed_m_s: float = 0.3
+    # Below this a slot barely moves the drone before the halting slot brakes it: the last
+    # few centimetres would take many slots.
+    min_speed_m_s: float = 0.1
     min_slot_s: float = 0.15
-    max_slot_s: float = 1.2
+    max_slot_s: float = 1.0
     settle_speed_m_s: float = 0.04  # the paper's halting threshold
     # A halting slot ends anyway after this long: noisy velocity must not freeze the drone.
     max_halt_s: float = 2.0

@@ -118,22 +118,24 @@ def _command(
             gaz, ap = _altitude(state, obs, config.search_altitude_m, config)
         state = replace(state, x_pid=xp, y_pid=yp, altitude_pid=ap)
         return _move((ux, uy), obs, config, gaz, 0.0), state
-    if not marker_seen(obs, config):
+    blind = phase is Phase.DESCEND and obs.estimate.position_m[2] < config.blind_altitude_m
+    if not marker_seen(obs, config) and not blind:
         return HOVER_COMMAND, state  # briefly unseen: let the drone's own loop hold still
     if phase is Phase.CENTER:
         ex, ey = horizontal_error(obs)
         if config.strategy == "pid":
+            # The paper's plain PID (eqs. 20-21): its output is the tilt command itself,
+            # with the filtered velocity as the derivative, and no halting.
             ux, xp = pid_update(state.x_pid, 0.0, x, now, config.xy_pid, measurement_rate=vx)
             uy, yp = pid_update(state.y_pid, 0.0, y, now, config.xy_pid, measurement_rate=vy)
             state = replace(state, x_pid=xp, y_pid=yp)
-            return _move((ux, uy), obs, config, 0.0, 0.0), state
+            forward, right = world_to_heading(ux, uy, obs.estimate.yaw_rad)
+            return Command.move(right, -forward, 0.0, 0.0), state
         v_cmd, sl = slicing_update(state.slicing, ex, ey, math.hypot(vx, vy), now, config.slicing)
         state = replace(state, slicing=sl)
         if v_cmd is None:
             return HOVER_COMMAND, state
-        # Feed-forward only during a slot: the slot is an open-loop pulse, as in the paper.
-        roll, pitch = velocity_to_tilt(v_cmd, v_cmd, obs.estimate.yaw_rad, config)
-        return Command.move(roll, pitch, 0.0, 0.0), state
+        return _move(v_cmd, obs, config, 0.0, 0.0), state
     yaw, yp = _yaw_command(state, obs, config)
     state = replace(state, yaw_pid=yp)
     if phase is Phase.ALIGN:
@@ -142,7 +144,10 @@ def _command(
     gaz, ap = _altitude(state, obs, config.descend_setpoint_m, config)
     gaz = min(0.0, gaz, -config.min_descent_gaz)
     state = replace(state, altitude_pid=ap)
-    if abs(yaw_error(obs, config)) < config.align_tolerance_rad:
+    aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
+    if not aligned and obs.estimate.position_m[2] < config.blind_altitude_m:
+        gaz = 0.0  # do not touch down misaligned: wait for the yaw PID
+    if aligned:
         yaw = 0.0
     return _move(_hold(obs, config), obs, config, gaz, yaw), state
 
