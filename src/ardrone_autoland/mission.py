@@ -163,6 +163,7 @@ class _Runner:
         # ground or during take-off) or from the last frame.
         self.video_since_s = math.inf
         self.last_command: Any = None
+        self.emergency_sent = False
 
     # -- recording helpers -------------------------------------------------------------
 
@@ -369,7 +370,13 @@ class _Runner:
 
     async def send(self, command: Any) -> None:
         if command.emergency:
-            await _send(self.drone.emergency)
+            # Emergency is a toggle on the drone: a second one could start the motors
+            # again, so it is sent once, and nothing else after it.
+            if not self.emergency_sent:
+                self.emergency_sent = True
+                await _send(self.drone.emergency)
+        elif self.emergency_sent:
+            return
         elif command.land:
             await _send(self.drone.land)
         elif command.hover:
@@ -701,7 +708,8 @@ async def run_landing(
         ctrl_state=int(first.ctrl_state),
         emergency=bool(first.emergency),
     )
-    flying = int(first.ctrl_state) in _AIRBORNE_STATES | {_TAKEOFF_STATE}
+    # A drone already in the air (or on its way down) is taken over where it is.
+    flying = int(first.ctrl_state) in _AIRBORNE_STATES | {_TAKEOFF_STATE, _LANDING_STATE}
     if not flying:
         problem = preflight_problem(first, config)
         if problem is not None:
@@ -729,9 +737,17 @@ async def run_landing(
             runner.event("airborne", altitude_m=reading.altitude_m)
         else:
             airborne = True
+            # The REF takeoff bit is the "stay flying" state: without it a connected
+            # client tells a flying drone to land.
+            await _send(drone.takeoff)
             await drone.use_camera("bottom")
             runner.started_s = now()
-            reading = first
+            reading = await _wait_for_state(
+                drone,
+                lambda r: int(r.ctrl_state) in _AIRBORNE_STATES,
+                mission.takeoff_timeout_s,
+                "holding altitude",
+            )
         runner.start(now(), reading)
         await _run_tasks(runner, mission.mission_timeout_s)
     except LinkLostError as error:
