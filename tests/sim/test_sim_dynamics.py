@@ -171,12 +171,16 @@ def test_hover_drift_stays_bounded_over_30_s(seed: int) -> None:
 
 
 def test_zero_progressive_command_slides_more_than_hover() -> None:
-    params = DynamicsParams()
+    params = DynamicsParams(max_substep_s=0.01)
     hover_d, slide_d = [], []
     for seed in range(6):
-        s_hover = run(hovering(params), HOVER_COMMAND, 10.0, params, np.random.default_rng(seed))
+        s_hover = run(
+            hovering(params), HOVER_COMMAND, 10.0, params, np.random.default_rng(seed), dt_s=0.01
+        )
         # A drone that has taken off has its trim error drawn; reuse that state.
-        taken_off = run(SimState.initial(), HOVER_COMMAND, 4.0, params, np.random.default_rng(seed))
+        taken_off = run(
+            SimState.initial(), HOVER_COMMAND, 4.0, params, np.random.default_rng(seed), dt_s=0.01
+        )
         start = dataclasses.replace(taken_off[-1], position_m=(0.0, 0.0, 1.0))
         s_slide = run(
             start,
@@ -269,7 +273,7 @@ def test_ground_effect_makes_low_hover_shaky() -> None:
 
 
 def test_battery_drains_faster_when_flying() -> None:
-    params = DynamicsParams()
+    params = DynamicsParams(max_substep_s=0.05)
     rng = np.random.default_rng(31)
     flown = run(hovering(params), HOVER_COMMAND, 60.0, params, rng, dt_s=0.05)[-1]
     idle = run(SimState.initial(), ActuatorCommand(), 60.0, params, rng, dt_s=0.05)[-1]
@@ -319,3 +323,56 @@ def test_step_rejects_negative_dt() -> None:
         step(
             SimState.initial(), ActuatorCommand(), -0.01, DynamicsParams(), np.random.default_rng(0)
         )
+
+
+def _airborne_one_metre_short(seed: int) -> tuple[SimState, np.random.Generator]:
+    """Taken off for real (so the trim error is drawn), then placed 1 m behind the target."""
+    rng = np.random.default_rng(seed)
+    state = run(SimState.initial(), HOVER_COMMAND, 4.0, DynamicsParams(), rng, dt_s=0.01)[-1]
+    return dataclasses.replace(state, position_m=(0.0, -1.0, state.altitude_m)), rng
+
+
+def _fly_to_origin(seed: int, controller: str) -> tuple[float, float]:
+    """Fly to (0, 0) with true-position feedback; returns (overshoot_m, final error_m)."""
+    params = DynamicsParams()
+    state, rng = _airborne_one_metre_short(seed)
+    cmd, moving_until_s = HOVER_COMMAND, -1.0
+    ys, errs = [], []
+    for i in range(3000):  # 30 s at 100 Hz
+        t = i * 0.01
+        x, y, _ = state.position_m
+        fwd, right = world_to_heading(-x, -y, state.yaw_rad)
+        err = math.hypot(fwd, right)
+        if controller == "p":
+            # A plain proportional PCMD on the position error, always progressive.
+            cmd = ActuatorCommand(
+                pitch=float(np.clip(-0.5 * fwd, -1, 1)),
+                roll=float(np.clip(0.5 * right, -1, 1)),
+                progressive=True,
+                fly=True,
+            )
+        elif t >= moving_until_s:
+            # Move-then-halt (the paper's motion slicing): a short move, then hover until
+            # the drone has stopped, then look again.
+            cmd = HOVER_COMMAND
+            vx, vy, _ = state.velocity_m_s
+            if abs(vx) < 0.04 and abs(vy) < 0.04 and err >= 0.05:
+                moving_until_s = t + min(1.5, max(0.2, math.sqrt(err)))
+                cmd = ActuatorCommand(
+                    pitch=-0.1 * fwd / err, roll=0.1 * right / err, progressive=True, fly=True
+                )
+        state = step(state, cmd, 0.01, params, rng)
+        ys.append(state.position_m[1])
+        errs.append(math.hypot(*state.position_m[:2]))
+    return max(ys), float(np.mean(errs[-300:]))
+
+
+@pytest.mark.parametrize("seed", [50, 51, 52])
+def test_latency_and_lag_make_a_plain_p_controller_overshoot_but_slicing_converges(
+    seed: int,
+) -> None:
+    p_overshoot, _ = _fly_to_origin(seed, "p")
+    sliced_overshoot, sliced_error = _fly_to_origin(seed, "slicing")
+    assert p_overshoot > 0.3  # sails well past the target (lag + latency + light drag)
+    assert sliced_overshoot < 0.08
+    assert sliced_error < 0.06  # ends within the paper's 5 cm box, give or take drift
