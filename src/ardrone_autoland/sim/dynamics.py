@@ -25,41 +25,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from enum import IntEnum
 
 import numpy as np
 import structlog
 
 from ardrone_autoland.geometry import heading_to_world, wrap_angle
 
+# The protocol's enum, so that navdata building needs no conversion.
+from ardrone_autoland.protocol.navdata import CtrlState
+
 log = structlog.get_logger(__name__)
 
 GRAVITY_M_S2 = 9.80665
-
-
-class _LocalCtrlState(IntEnum):
-    """Same values as ``protocol.navdata.CtrlState`` (the SDK's ``CTRL_STATES`` major)."""
-
-    DEFAULT = 0
-    INIT = 1
-    LANDED = 2
-    FLYING = 3
-    HOVERING = 4
-    TEST = 5
-    TRANS_TAKEOFF = 6
-    TRANS_GOTOFIX = 7
-    TRANS_LANDING = 8
-    TRANS_LOOPING = 9
-
-
-# Use the protocol's enum when it exists so that navdata building needs no conversion; the
-# fallback keeps the simulator importable while protocol/navdata.py is being written.
-try:
-    from ardrone_autoland.protocol.navdata import (  # type: ignore[import-not-found, unused-ignore]
-        CtrlState,
-    )
-except ImportError:  # pragma: no cover - only before protocol/navdata.py exists
-    CtrlState = _LocalCtrlState  # type: ignore[misc, assignment, unused-ignore]
 
 
 Vec3 = tuple[float, float, float]
