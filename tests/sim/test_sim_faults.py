@@ -8,6 +8,7 @@ import itertools
 import statistics
 
 import click
+import cv2
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -15,12 +16,15 @@ from click.testing import CliRunner
 from ardrone_autoland.errors import NavdataError
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import Time, parse_navdata
+from ardrone_autoland.protocol.pave import PaveFramer
 from ardrone_autoland.sim import dynamics, sensors
 from ardrone_autoland.sim.dynamics import DynamicsParams, SimState
-from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state
+from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state, markers_of
 from ardrone_autoland.sim.options import scenario_options
+from ardrone_autoland.sim.render import NO_EFFECTS
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorParams, SensorState
+from ardrone_autoland.sim.video_out import VideoPipeline
 from ardrone_autoland.vision.camera import CameraModel
 
 FULL = (at.Config("general:navdata_demo", "FALSE"), at.Ctrl(5, 0))
@@ -72,8 +76,9 @@ async def test_navdata_reordering(raw_client: type) -> None:
     received, built, _ = await _collect(Scenario(navdata_reorder=0.3, seed=3), raw_client)
     seqs = [parse_navdata(d).sequence for _, d in received]
     backwards = sum(b < a for a, b in itertools.pairwise(seqs))
-    # A held packet goes out after the next one: each reorder makes one backward step.
-    assert backwards / built == pytest.approx(0.3 * 0.7, abs=0.08)
+    # A held packet goes out after the next one (which cannot itself be held): each
+    # reorder takes two packets and makes one backward step, so p / (1 + p) of them.
+    assert backwards / built == pytest.approx(0.3 / 1.3, abs=0.08)
     assert len(set(seqs)) >= built - 2  # nothing lost
 
 
@@ -279,3 +284,122 @@ def test_optional_knob_takes_none_and_bad_values_fail() -> None:
     assert _echo.last.second_marker_id is None  # type: ignore[attr-defined]
     result = CliRunner().invoke(_echo, ["--navdata-loss", "2"])
     assert result.exit_code != 0
+
+
+# --- video faults ------------------------------------------------------------------------
+
+ABOVE = dict(start_airborne=True, start_position_m=(0.0, 0.0, 1.0), start_yaw_rad=0.0)
+
+
+# A drone hovering perfectly still over the marker with no image noise: every run renders
+# the same pictures, so x264 produces the same bytes and runs can be compared byte by byte.
+STILL = Scenario(
+    **ABOVE,
+    effects=NO_EFFECTS,
+    dynamics=DynamicsParams(hover_drift_std_m_s=0.0, trim_error_std_rad=0.0),
+)
+
+
+@dataclasses.dataclass
+class _Video:
+    frames: list
+    arrival_s: list[float]  # loop time of each frame's arrival, minus the drone's start
+    eof_s: float | None  # when the server closed the connection, same clock
+    resyncs: int
+    drone: FakeDrone
+
+
+async def _video(scenario: Scenario, duration_s: float) -> _Video:
+    async with FakeDrone(scenario=scenario) as drone:
+        loop = asyncio.get_running_loop()
+        reader, writer = await asyncio.open_connection("127.0.0.1", drone.video_port)
+        framer, frames, times = PaveFramer(), [], []
+        eof_s = None
+        try:
+            async with asyncio.timeout(duration_s):
+                while True:
+                    data = await reader.read(65536)
+                    if not data:
+                        eof_s = drone.now_s()
+                        break
+                    new = framer.feed(data)
+                    frames.extend(new)
+                    times.extend([drone.now_s()] * len(new))
+        except TimeoutError:
+            pass
+        finally:
+            writer.close()
+        assert loop  # the drone's clock is the loop's
+        return _Video(frames, times, eof_s, framer.resyncs, drone)
+
+
+async def test_video_latency_delays_the_frames() -> None:
+    def delays(v: _Video) -> list[float]:
+        # PaVE timestamps are the server's clock when the frame was rendered.
+        return [t - f.timestamp_ms / 1000.0 for f, t in zip(v.frames, v.arrival_s, strict=True)]
+
+    base = statistics.median(delays(await _video(Scenario(**ABOVE), 0.8)))
+    late = statistics.median(delays(await _video(Scenario(**ABOVE, video_latency_s=0.3), 1.0)))
+    assert late - base == pytest.approx(0.3, abs=0.03)
+
+
+async def test_video_stalls_leave_gaps() -> None:
+    v = await _video(Scenario(**ABOVE, video_stall_rate_hz=3.0, seed=1), 1.5)
+    assert v.drone.stats.video_frames_stalled > 5
+    assert np.diff(v.arrival_s).max() > 0.4  # a 0.5 s stall
+    nums = [f.frame_number for f in v.frames]
+    assert nums == list(range(nums[0], nums[0] + len(nums)))  # stalled, not dropped mid-way
+
+
+async def test_video_disconnects_close_the_connection() -> None:
+    v = await _video(Scenario(**ABOVE, video_disconnect_rate_hz=4.0), 3.0)
+    assert v.drone.stats.video_disconnects == 1
+    assert v.eof_s is not None and v.eof_s < 2.5  # the server hung up; we did not
+    assert not v.drone.video_connected
+
+
+async def test_video_corruption_damages_that_fraction_of_frames() -> None:
+    clean = await _video(STILL, 1.0)
+    again = await _video(STILL, 1.0)
+    corrupt = await _video(dataclasses.replace(STILL, video_corruption=0.5, seed=2), 1.0)
+    reference = {f.payload for f in clean.frames}
+    assert len(clean.frames) > 15
+    assert all(f.payload in reference for f in again.frames)  # byte-identical runs
+    damaged = sum(f.payload not in reference for f in corrupt.frames) + corrupt.resyncs
+    assert corrupt.drone.stats.video_bytes_corrupted > 0
+    built = corrupt.drone.stats.video_frames_sent
+    assert damaged / built == pytest.approx(0.5, abs=0.2)
+    # A flip in a header's payload_size can spoil the next frame too, until resync.
+    assert damaged >= corrupt.drone.stats.video_bytes_corrupted
+
+
+# --- scene knobs (rendering, no sockets) -------------------------------------------------
+
+
+def _ids_seen(scenario: Scenario, position_m: tuple[float, float, float]) -> set[int]:
+    pipeline = VideoPipeline(scenario)
+    image = pipeline.render(position_m, camera_pose(initial_state(scenario), True)[1], True)
+    detector = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL)
+    )
+    _, ids, _ = detector.detectMarkers(image)
+    return set() if ids is None else {int(i) for i in ids.ravel()}
+
+
+def test_marker_occlusion_hides_the_marker() -> None:
+    clear = Scenario(**ABOVE)
+    assert _ids_seen(clear, (0.0, 0.0, 1.0)) == {0}
+    covered = Scenario(**ABOVE, marker_occlusion=0.4)
+    assert _ids_seen(covered, (0.0, 0.0, 1.0)) == set()
+
+
+def test_second_marker_is_in_the_scene() -> None:
+    sc = Scenario(**ABOVE, second_marker_id=7, second_marker_position_m=(0.25, 0.1))
+    assert _ids_seen(sc, (0.1, 0.05, 1.0)) == {0, 7}
+    assert len(markers_of(sc)) == 2 and markers_of(sc)[1].position_m == (0.25, 0.1, 0.0)
+
+
+def test_marker_id_and_size_knobs() -> None:
+    sc = Scenario(**ABOVE, marker_id=23, marker_size_m=0.2)
+    assert _ids_seen(sc, (0.0, 0.0, 1.0)) == {23}
+    assert markers_of(sc)[0].size_m == 0.2
