@@ -294,9 +294,12 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
                         crossings += 1
                     if now_side:
                         side[axis] = now_side
+            encoded = []
             for value in at_commands_for(command):
                 seq += 1
-                at_link.send(now, at.encode(value, seq))
+                encoded.append(at.encode(value, seq))
+            for datagram in at.pack(encoded):
+                at_link.send(now, datagram)
             if config.record:
                 est = estimate_at(pilot.estimator, now, pcfg.estimator)
                 trace.append(
