@@ -13,8 +13,12 @@ left unset keep the Scenario default, so the defaults live in one place only.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import functools
+import inspect
+import itertools
+import textwrap
 import types
 import typing
 from collections.abc import Callable, Mapping
@@ -38,8 +42,35 @@ class _Leaf:
     help: str
 
 
+@functools.cache
+def _attribute_docs(cls: type) -> dict[str, str]:
+    """First sentence of each field's attribute docstring (``x: float = 1`` + ``\"\"\"...\"\"\"``).
+
+    DynamicsParams and SensorParams document their fields that way; reusing it keeps the
+    option help next to the parameter's source instead of copying it here.
+    """
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError, SyntaxError):
+        return {}
+    body = tree.body[0].body if tree.body and isinstance(tree.body[0], ast.ClassDef) else []
+    docs: dict[str, str] = {}
+    for node, nxt in itertools.pairwise(body):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            text = " ".join(nxt.value.value.split())
+            docs[node.target.id] = text.split(". ")[0].rstrip(".").replace("``", "")
+    return docs
+
+
 def _leaves(cls: type, path: tuple[str, ...] = ()) -> list[_Leaf]:
     hints = typing.get_type_hints(cls)
+    docs = _attribute_docs(cls)
     leaves: list[_Leaf] = []
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
@@ -53,7 +84,7 @@ def _leaves(cls: type, path: tuple[str, ...] = ()) -> list[_Leaf]:
         if dataclasses.is_dataclass(tp) and isinstance(tp, type):
             leaves.extend(_leaves(tp, (*path, f.name)))
             continue
-        help_text = f.metadata.get("help", f.name.replace("_", " "))
+        help_text = f.metadata.get("help") or docs.get(f.name) or f.name.replace("_", " ")
         if tp in (float, int, str, bool):
             leaves.append(_Leaf((*path, f.name), tp, optional, help_text))
         elif typing.get_origin(tp) is tuple:
@@ -81,24 +112,30 @@ def scenario_options(func: F) -> F:
         return func(*args, **kwargs)
 
     decorated: Any = wrapper
+    defaults = Scenario()
     for leaf in reversed(_leaves(Scenario)):
         param = _PREFIX + "__".join(leaf.path)
         name = _option_name(leaf.path)
+        value: Any = defaults
+        for part in leaf.path:
+            value = getattr(value, part)
+        shown = " ".join(map(str, value)) if isinstance(value, tuple) else str(value)
+        common: dict[str, Any] = {"default": None, "show_default": shown}
         if leaf.kind is bool:
-            decorated = click.option(
-                f"{name}/--no-{name[2:]}", param, default=None, help=leaf.help
-            )(decorated)
+            decorated = click.option(f"{name}/--no-{name[2:]}", param, help=leaf.help, **common)(
+                decorated
+            )
         elif isinstance(leaf.kind, tuple):
             decorated = click.option(
-                name, param, type=float, nargs=leaf.kind[1], default=None, help=leaf.help
+                name, param, type=float, nargs=leaf.kind[1], help=leaf.help, **common
             )(decorated)
         else:
             decorated = click.option(
                 name,
                 param,
                 type=_OptionalType(leaf.kind) if leaf.optional else leaf.kind,
-                default=None,
                 help=leaf.help + (" (or none)" if leaf.optional else ""),
+                **common,
             )(decorated)
     return typing.cast(F, decorated)
 
