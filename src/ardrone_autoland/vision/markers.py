@@ -40,7 +40,7 @@ log = structlog.get_logger(__name__)
 
 FloatArray = NDArray[np.float64]
 PoseMethod = Literal["ippe_square", "epnp"]
-CornerRefinement = Literal["edges", "subpix"]
+CornerRefinement = Literal["edges", "subpix", "none"]
 
 
 def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
@@ -221,11 +221,21 @@ class MarkerDetector:
         self.reject_reprojection_error_px = reject_reprojection_error_px
         self.min_size_px = min_size_px
         params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        # "none" is OpenCV's default, kept only to measure what refinement buys.
+        params.cornerRefinementMethod = (
+            cv2.aruco.CORNER_REFINE_NONE
+            if corner_refinement == "none"
+            else cv2.aruco.CORNER_REFINE_SUBPIX
+        )
         params.cornerRefinementWinSize = corner_refinement_win_px
+        # OpenCV's 0.125 drops a whole marker when its code holds a large black quad (id 7
+        # of ARUCO_ORIGINAL does) whose corners come within 12.5 % of the outer square's:
+        # the wrong candidate of the pair survives and fails to decode. 0.05 keeps both
+        # candidates apart; duplicates of an id are resolved below.
+        params.minMarkerDistanceRate = 0.05
         params.cornerRefinementMinAccuracy = 0.01
         params.cornerRefinementMaxIterations = 50
-        if corner_refinement not in ("edges", "subpix"):
+        if corner_refinement not in ("edges", "subpix", "none"):
             raise ValueError(f"unknown corner refinement {corner_refinement!r}")
         self.corner_refinement: CornerRefinement = corner_refinement
         aruco_dict = aruco_dictionary(dictionary)
@@ -264,14 +274,21 @@ class MarkerDetector:
         if ids is None:
             return []
         cam = camera if camera is not None else self._camera_for(image)
-        out = []
-        for i, c in zip(np.asarray(ids).ravel(), corners, strict=True):
-            pts = np.asarray(c, dtype=np.float64).reshape(4, 2)
+        # One quad per id: the largest (a code's inner black quad can decode as well).
+        best: dict[int, FloatArray] = {}
+        for raw_id, c in zip(np.asarray(ids).ravel(), corners, strict=True):
+            quad = np.asarray(c, dtype=np.float64).reshape(4, 2)
+            key = int(raw_id)
+            if key not in best or _polygon_size_px(quad) > _polygon_size_px(best[key]):
+                best[key] = quad
+        out: list[tuple[int, FloatArray]] = []
+        for key, quad in best.items():
+            pts = quad
             if self.corner_refinement == "edges":
-                refined = refine_corners_from_edges(gray, pts, cam, cells=self._cells)
+                refined = refine_corners_from_edges(gray, quad, cam, cells=self._cells)
                 if refined is not None:
                     pts = refined
-            out.append((int(i), pts))
+            out.append((key, pts))
         return out
 
     def detect(
