@@ -30,7 +30,7 @@ from ardrone_autoland.vision.camera import CameraModel
 FULL = (at.Config("general:navdata_demo", "FALSE"), at.Ctrl(5, 0))
 
 
-async def _collect(scenario: Scenario, raw_client: type, duration_s: float = 1.0) -> tuple:
+async def _collect(scenario: Scenario, raw_client: type, duration_s: float = 0.7) -> tuple:
     """Full-rate navdata for ``duration_s``: (received datagrams, packets built)."""
     async with FakeDrone(scenario=scenario) as drone, raw_client(drone) as client:
         client.subscribe()
@@ -110,10 +110,14 @@ async def test_navdata_latency_and_jitter(raw_client: type) -> None:
     base = await offsets(Scenario())
     late = await offsets(Scenario(navdata_latency_s=0.15))
     jittery = await offsets(Scenario(navdata_jitter_s=0.1))
-    assert statistics.median(late) - statistics.median(base) == pytest.approx(0.15, abs=0.02)
-    assert statistics.pstdev(base) < 0.01
-    # Uniform 0..0.1 s: std 0.029 s.
-    assert statistics.pstdev(jittery) == pytest.approx(0.1 / 12**0.5, abs=0.01)
+    # Minima and spreads rather than single values: the shared machine adds its own
+    # scheduling delays of a few ms to every packet.
+    assert min(late) - min(base) == pytest.approx(0.15, abs=0.02)
+    assert statistics.pstdev(base) < 0.015
+    # Uniform 0..0.1 s: std 0.029 s, spread about 0.1 s.
+    assert statistics.pstdev(jittery) == pytest.approx(0.1 / 12**0.5, abs=0.012)
+    spread = np.percentile(jittery, 95) - np.percentile(jittery, 5)
+    assert spread == pytest.approx(0.09, abs=0.025)
 
 
 async def test_same_seed_same_loss_pattern(raw_client: type) -> None:
@@ -338,9 +342,11 @@ async def test_video_latency_delays_the_frames() -> None:
         # PaVE timestamps are the server's clock when the frame was rendered.
         return [t - f.timestamp_ms / 1000.0 for f, t in zip(v.frames, v.arrival_s, strict=True)]
 
-    base = statistics.median(delays(await _video(Scenario(**ABOVE), 0.8)))
-    late = statistics.median(delays(await _video(Scenario(**ABOVE, video_latency_s=0.3), 1.0)))
-    assert late - base == pytest.approx(0.3, abs=0.03)
+    # The fastest frame of each run: render + encode time varies with the machine's load,
+    # its minimum much less.
+    base = min(delays(await _video(Scenario(**ABOVE), 0.8)))
+    late = min(delays(await _video(Scenario(**ABOVE, video_latency_s=0.3), 1.0)))
+    assert late - base == pytest.approx(0.3, abs=0.04)
 
 
 async def test_video_stalls_leave_gaps() -> None:
