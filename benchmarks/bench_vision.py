@@ -353,6 +353,7 @@ def main() -> int:
     ap.add_argument("--empty", type=int, default=60, help="images without a marker")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--timing-only", action="store_true", help="skip the accuracy benches")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     try:
@@ -365,6 +366,9 @@ def main() -> int:
         f"OpenCV {cv2.__version__}, {os.cpu_count()} CPUs, seed {args.seed}"
     )
 
+    if args.timing_only:
+        timing(src, args.repeats, 40, rng)
+        return 0
     heights = [round(0.3 + 0.05 * i, 2) for i in range(27)]
     res = sweep(
         src, [(0.0, 0.0, h) for h in heights], args.frames, lambda p, t: float(p[2] - t[2]), rng

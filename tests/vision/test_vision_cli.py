@@ -152,3 +152,13 @@ async def test_grab_views_times_out(fixtures_dir: Path) -> None:
     views = await grab_views(drone, ViewSelector((9, 6)), views=3, timeout_s=0.2)
     assert views == []
     assert drone.stream.closed
+
+
+def test_marker_pad_defaults_match_the_detectors_default_pad(tmp_path: Path) -> None:
+    from ardrone_autoland.vision import LandingPad
+    from ardrone_autoland.vision.printable import pad_sheet, sheet_svg
+
+    out = tmp_path / "pad.svg"
+    res = CliRunner().invoke(main, ["marker", "--pad", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_text() == sheet_svg(pad_sheet(LandingPad.default()))

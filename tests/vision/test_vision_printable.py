@@ -79,7 +79,7 @@ def test_pad_sheet_lays_out_every_marker_and_detects() -> None:
     pad = LandingPad.default()
     sheet = pad_sheet(pad)
     svg = sheet_svg(sheet)
-    assert "main id 7" in svg and "100" in svg
+    assert "main id 7" in svg and "ids 100-115" in svg
     raster = sheet_raster(sheet, dpi=150)
     h, w = raster.shape
     cam = CameraModel(w, h, 400.0, 400.0, w / 2, h / 2)

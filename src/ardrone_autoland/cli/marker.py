@@ -25,11 +25,15 @@ from ardrone_autoland.vision.printable import marker_sheet, pad_sheet, sheet_png
     show_default=True,
     help="OpenCV predefined dictionary (ARUCO_ORIGINAL, 4X4_50, APRILTAG_36h11, ...).",
 )
-@click.option("--pad", is_flag=True, help="The landing pad: the marker ringed by 8 small ones.")
+@click.option(
+    "--pad",
+    is_flag=True,
+    help="The landing pad: the marker ringed by 16 small ones (LandingPad.default()).",
+)
 @click.option(
     "--small-size-m",
     type=float,
-    default=0.03,
+    default=0.02,
     show_default=True,
     help="With --pad: side of the small markers.",
 )

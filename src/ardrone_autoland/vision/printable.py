@@ -101,9 +101,12 @@ def pad_sheet(pad: LandingPad, dictionary: str = "ARUCO_ORIGINAL") -> Sheet:
     font = max(3.0, min(6.0, width * 0.02))
     main = pad.main
     others = sorted(m.marker_id for m in pad.markers[1:])
+    contiguous = others == list(range(others[0], others[-1] + 1)) if others else False
+    id_text = f"{others[0]}-{others[-1]}" if contiguous else ", ".join(map(str, others))
+    small_cm = min(m.size_m for m in pad.markers[1:]) * 100 if others else 0.0
     lines = [
         f"landing pad {name}: main id {main.marker_id} {main.size_m * 100:.1f} cm",
-        f"+ {len(others)} markers ids {', '.join(map(str, others))}  print at 100 %",
+        f"+ {len(others)} x {small_cm:.1f} cm ids {id_text}; print at 100 %",
     ]
     captions = tuple(
         (quiet_mm, body_h + font * (1 + 1.4 * i), font, line) for i, line in enumerate(lines)
@@ -144,9 +147,14 @@ def sheet_raster(sheet: Sheet, dpi: float = 300.0) -> NDArray[np.uint8]:
         x1, y1 = round((x + rw) * px_per_mm), round((y + rh) * px_per_mm)
         img[y0:y1, x0:x1] = 0
     for x, y, f, text in sheet.captions:
-        # Hershey fonts are ~21 units tall at scale 1 for 30 px; scale to the font size.
+        # Hershey fonts are ~21 units tall at scale 1 for 30 px; scale to the font size,
+        # and shrink to fit the sheet (Hershey glyphs are wider than an SVG sans-serif).
         scale = f * px_per_mm / 30.0
         thickness = max(1, round(scale * 1.5))
+        room = w - 2 * round(x * px_per_mm)
+        (tw, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)
+        if tw > room > 0:
+            scale *= room / tw
         cv2.putText(
             img,
             text,
