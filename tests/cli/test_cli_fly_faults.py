@@ -254,3 +254,28 @@ async def test_second_ctrl_c_cuts_the_motors(tmp_path: Path) -> None:
     assert code == 4, out + err[-2000:]
     assert "emergency" in out
     assert fake.truth.emergency
+
+
+async def test_no_drone_is_a_clear_error_not_a_traceback(tmp_path: Path) -> None:
+    async with FakeDrone(HOST, scenario=Scenario()) as fake, FaultProxy(fake) as proxy:
+        proxy.drop_navdata = True  # nothing ever answers
+        proc = await _start_fly(proxy, tmp_path / "flight")
+        code, out, err = await _finish(proc)
+    _assert_clean(out, err)
+    assert code == 3
+    assert "cannot reach the drone" in out
+    assert not fake.truth.flying
+
+
+async def test_ctrl_c_while_connecting_stops_cleanly(tmp_path: Path) -> None:
+    async with FakeDrone(HOST, scenario=Scenario()) as fake, FaultProxy(fake) as proxy:
+        proxy.drop_navdata = True  # keep it connecting
+        proc = await _start_fly(proxy, tmp_path / "flight")
+        # The client subscribing to navdata means it is inside the connection attempt.
+        await _wait_for(lambda: proxy.navdata_client is not None, 30.0, "the navdata request")
+        proc.send_signal(signal.SIGINT)
+        code, out, err = await _finish(proc)
+    _assert_clean(out, err)
+    assert code == 130
+    assert "interrupted before take-off" in out
+    assert not fake.truth.flying

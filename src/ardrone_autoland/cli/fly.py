@@ -13,6 +13,7 @@ import dataclasses
 import math
 import signal
 import sys
+import traceback
 from pathlib import Path
 from typing import Any
 
@@ -130,8 +131,8 @@ def command(
         from ardrone_autoland.recorder import default_flight_dir
 
         recording = record_dir or default_flight_dir(Path("flights"))
-    code = asyncio.run(
-        _fly(
+    try:
+        code = _run(
             host=host,
             ports={"at_port": at_port, "navdata_port": navdata_port, "video_port": video_port},
             sim_scenario=scenario if sim else None,
@@ -139,8 +140,14 @@ def command(
             record_dir=recording,
             status_line=status_line,
         )
-    )
+    except (KeyboardInterrupt, asyncio.CancelledError):
+        click.echo("interrupted before take-off")
+        code = EXIT_INTERRUPTED
     sys.exit(code)
+
+
+def _run(**kwargs: Any) -> int:
+    return asyncio.run(_fly(**kwargs))
 
 
 def build_config(
@@ -181,27 +188,35 @@ def _scenario_for(scenario: Any, config: LandingConfig) -> Any:
 class _Interrupts:
     """Ctrl-C once: land now. Ctrl-C again: emergency motor cut."""
 
-    def __init__(self) -> None:
+    def __init__(self, main_task: asyncio.Task[Any] | None) -> None:
         self.count = 0
+        self.main_task = main_task
         self.landing_task: asyncio.Task[Any] | None = None
         self.drone: Any = None
 
     def __call__(self) -> None:
         self.count += 1
+        if self.landing_task is None:
+            # Still connecting: nothing is flying yet, just stop.
+            click.echo("\nCtrl-C: stopping", err=True)
+            if self.main_task is not None:
+                self.main_task.cancel()
+            return
         if self.count == 1:
             click.echo("\nCtrl-C: landing now (Ctrl-C again cuts the motors)", err=True)
             log.warning("interrupted", action="land")
-            if self.drone is not None:
-                self.drone.land()
-            if self.landing_task is not None:
-                self.landing_task.cancel()
+            self._command("land")
         else:
             click.echo("\nCtrl-C again: EMERGENCY motor cut", err=True)
             log.warning("interrupted", action="emergency")
-            if self.drone is not None:
-                self.drone.emergency()
-            if self.landing_task is not None:
-                self.landing_task.cancel()
+            self._command("emergency")
+        self.landing_task.cancel()
+
+    def _command(self, name: str) -> None:
+        if self.drone is not None:
+            # The drone's channels may already be closing; the exit path lands anyway.
+            with contextlib.suppress(RuntimeError):
+                getattr(self.drone, name)()
 
 
 async def _fly(
@@ -218,7 +233,7 @@ async def _fly(
     from ardrone_autoland.recorder import FlightRecorder, to_jsonable
 
     loop = asyncio.get_running_loop()
-    interrupts = _Interrupts()
+    interrupts = _Interrupts(asyncio.current_task())
     with contextlib.suppress(NotImplementedError):  # not on Windows' default loop
         loop.add_signal_handler(signal.SIGINT, interrupts)
         loop.add_signal_handler(signal.SIGTERM, interrupts)
@@ -253,15 +268,24 @@ async def _fly(
                 }
             )
             stack.callback(recorder.close)
-        drone = await stack.enter_async_context(
-            Drone(
-                host,
-                at_port=ports["at_port"],
-                navdata_port=ports["navdata_port"],
-                video_port=ports["video_port"],
-                navdata_timeout_s=config.mission.navdata_timeout_s,
+        try:
+            drone = await stack.enter_async_context(
+                Drone(
+                    host,
+                    at_port=ports["at_port"],
+                    navdata_port=ports["navdata_port"],
+                    video_port=ports["video_port"],
+                    navdata_timeout_s=config.mission.navdata_timeout_s,
+                )
             )
-        )
+        except (ArdroneError, OSError) as exc:
+            _echo_result(
+                f"error: cannot reach the drone at {host}: {exc}. Is this computer on the "
+                "drone's Wi-Fi (ardrone2_...), and does the drone answer ping?"
+            )
+            if recorder is not None:
+                recorder.write_summary({"outcome": "no_connection", "reason": str(exc)})
+            return EXIT_LINK_LOST
         interrupts.drone = drone
         status = _StatusLine() if status_line else _StatusLog()
         task = asyncio.create_task(run_landing(drone, config, recorder=recorder, on_update=status))
@@ -299,6 +323,17 @@ async def _fly(
             status.clear()
             _echo_result(f"error: {exc} (land was sent)")
             summary.update(outcome="error", reason=str(exc))
+            code = EXIT_NOT_ON_MARKER
+        except Exception as exc:
+            # A bug, not a flight condition: land was sent by run_landing; keep the
+            # traceback with the flight for the bug report instead of on the screen.
+            status.clear()
+            where = ""
+            if record_dir is not None:
+                (record_dir / "error.txt").write_text(traceback.format_exc(), encoding="utf-8")
+                where = f"; traceback in {record_dir / 'error.txt'}"
+            _echo_result(f"error: unexpected {type(exc).__name__}: {exc} (land was sent){where}")
+            summary.update(outcome="error", reason=repr(exc))
             code = EXIT_NOT_ON_MARKER
         else:
             status.clear()
