@@ -66,6 +66,18 @@ def test_yaml_round_trip(tmp_path: Path, file_format: str) -> None:
     np.testing.assert_allclose(loaded.dist_coeffs, CAL.dist_coeffs, rtol=1e-12)
 
 
+@pytest.mark.parametrize("file_format", ["opencv", "ros"])
+def test_rational_model_round_trip(tmp_path: Path, file_format: str) -> None:
+    cam = CameraModel(
+        640, 360, 500.0, 501.0, 320.0, 180.0, (0.1, -0.2, 0.001, 0.002, 0.03, 0.01, -0.02, 0.005)
+    )
+    path = tmp_path / "rational.yaml"
+    save_camera(cam, path, file_format=file_format)  # type: ignore[arg-type]
+    if file_format == "ros":
+        assert "distortion_model: rational_polynomial" in path.read_text()
+    assert load_camera(path) == cam
+
+
 def test_opencv_file_has_the_samples_field_names(tmp_path: Path) -> None:
     path = tmp_path / "cam.yml"
     save_camera(CAL, path, avg_reprojection_error_px=0.4088)

@@ -162,3 +162,26 @@ def test_marker_pad_defaults_match_the_detectors_default_pad(tmp_path: Path) -> 
     res = CliRunner().invoke(main, ["marker", "--pad", "-o", str(out)])
     assert res.exit_code == 0, res.output
     assert out.read_text() == sheet_svg(pad_sheet(LandingPad.default()))
+
+
+async def test_from_drone_reads_the_fake_drones_video() -> None:
+    # The fake drone films a marker, not a chessboard: frames flow, no view is kept, and
+    # the grab ends at its timeout with the stream closed.
+    from ardrone_autoland.cli.calibrate import _from_drone
+    from ardrone_autoland.sim.fake_drone import FakeDrone
+
+    messages: list[str] = []
+    async with FakeDrone("127.0.0.1") as fake:
+        views = await _from_drone(
+            "127.0.0.1",
+            (9, 6),
+            5,
+            3,
+            3.0,
+            "bottom",
+            (fake.at_port, fake.navdata_port, fake.video_port),
+            echo=messages.append,
+        )
+    assert views == []
+    assert any("no board" in m for m in messages), messages
+    assert "time is up" in messages[-1]

@@ -75,19 +75,23 @@ async def _from_drone(
     views: int,
     timeout_s: float,
     camera: Literal["bottom", "front"],
-    video_port: int,
+    ports: tuple[int, int, int],
+    echo: object = None,
 ) -> list[NDArray[np.uint8]]:
     from ardrone_autoland.drone import Drone  # the CLI is the only layer that may
 
     selector = ViewSelector(board, window_px=window)
-    async with Drone(host, video_port=video_port) as drone:
+    at_port, navdata_port, video_port = ports
+    async with Drone(
+        host, at_port=at_port, navdata_port=navdata_port, video_port=video_port
+    ) as drone:
         await drone.use_camera(camera)
         return await grab_views(
             drone,
             selector,
             views=views,
             timeout_s=timeout_s,
-            echo=lambda m: click.echo(m, err=True),
+            echo=echo if echo is not None else (lambda m: click.echo(m, err=True)),
         )
 
 
@@ -118,6 +122,8 @@ async def _from_drone(
 @click.option("--fix-aspect-ratio", is_flag=True, help="Keep fx/fy fixed (OpenCV sample's -a).")
 @click.option("--from-drone", is_flag=True, help="Grab views from the drone's video stream.")
 @click.option("--host", default="192.168.1.1", show_default=True)
+@click.option("--at-port", type=int, default=5556, show_default=True)
+@click.option("--navdata-port", type=int, default=5554, show_default=True)
 @click.option("--video-port", type=int, default=5555, show_default=True)
 @click.option(
     "--camera", type=click.Choice(["bottom", "front"]), default="bottom", show_default=True
@@ -137,6 +143,8 @@ def command(
     fix_aspect_ratio: bool,
     from_drone: bool,
     host: str,
+    at_port: int,
+    navdata_port: int,
     video_port: int,
     camera: Literal["bottom", "front"],
     views: int,
@@ -157,7 +165,15 @@ def command(
     if from_drone:
         try:
             grabbed = asyncio.run(
-                _from_drone(host, board, window, views, timeout_s, camera, video_port)
+                _from_drone(
+                    host,
+                    board,
+                    window,
+                    views,
+                    timeout_s,
+                    camera,
+                    (at_port, navdata_port, video_port),
+                )
             )
         except ArdroneError as exc:
             click.echo(f"error: {exc}", err=True)

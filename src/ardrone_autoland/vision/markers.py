@@ -104,7 +104,8 @@ class LandingPad:
         corners (ids from ``first_small_id``, clockwise from the top-left corner).
 
         Below ~0.25 m the 13 cm marker no longer fits the 640x360 bottom image; the ring,
-        ``gap_m`` outside its edge, stays partly in view down to about 0.2 m.
+        ``gap_m`` outside its edge, keeps a pose down to 0.22 m at any yaw but near 45
+        degrees, and to 0.20 m near 0 / 90 degrees (measured on rendered views).
         """
         offset = main_size_m / 2 + gap_m + small_size_m / 2
         # Positions along one side, spread over the main marker's edge.
