@@ -177,7 +177,7 @@ async def test_from_drone_reads_the_fake_drones_video() -> None:
             (9, 6),
             5,
             3,
-            3.0,
+            2.0,
             "bottom",
             (fake.at_port, fake.navdata_port, fake.video_port),
             echo=messages.append,
