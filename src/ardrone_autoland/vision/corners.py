@@ -12,6 +12,8 @@ the intersections of adjacent lines.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -63,61 +65,56 @@ def refine_corners_from_edges(
     """
     c = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
     h, w = gray.shape[:2]
-    img = np.asarray(gray, dtype=np.float32)
-    centre = c.mean(axis=0)
+    sides = np.roll(c, -1, axis=0) - c  # side i runs from corner i to corner i+1
+    lengths = np.hypot(sides[:, 0], sides[:, 1])
+    if lengths.min() < 8.0:
+        return None
+    dirs = sides / lengths[:, None]
+    nrms = np.column_stack([-dirs[:, 1], dirs[:, 0]])
+    mids = c + sides / 2
+    outward = np.sum(nrms * (mids - c.mean(axis=0)), axis=1) >= 0
+    nrms[~outward] *= -1.0  # towards the quiet zone
+    # All four sides sampled in one remap: the same sample count and profile for each.
+    reach = float(np.clip(0.3 * lengths.min() / cells, 1.5, 4.0))
+    n_samples = int(np.clip(lengths.min() / 2.0, 6, 48))
+    s = np.linspace(0.12, 0.88, n_samples)
+    offsets = np.arange(-reach, reach + 1e-9, 0.25)
+    base = c[:, None, :] + s[None, :, None] * sides[:, None, :]  # (4, n, 2)
+    pts = base[:, :, None, :] + offsets[None, None, :, None] * nrms[:, None, None, :]
+    mx = pts[..., 0].reshape(4 * n_samples, -1).astype(np.float32)
+    my = pts[..., 1].reshape(4 * n_samples, -1).astype(np.float32)
+    if mx.min() < 0 or my.min() < 0 or mx.max() > w - 1 or my.max() > h - 1:
+        return None  # an edge at the image border: its profile is cut
+    prof = np.asarray(
+        cv2.remap(np.asarray(gray, dtype=np.float32), mx, my, cv2.INTER_LINEAR), np.float64
+    )
+    k = max(1, len(offsets) // 6)
+    dark = prof[:, :k].mean(axis=1)
+    light = prof[:, -k:].mean(axis=1)
+    contrast = light - dark
+    ok = contrast > min_contrast
+    # Edge position by the area method: for a monotone step of any symmetric blur (and for
+    # a pixel-area-sampled step under linear interpolation) the edge sits at ``t_end -
+    # integral of the normalised profile``. Unlike a half-level crossing it has no bias
+    # depending on where the edge falls between pixel centres.
+    norm = (prof - dark[:, None]) / np.where(ok, contrast, 1.0)[:, None]
+    step = offsets[1] - offsets[0]
+    area = (norm.sum(axis=1) - 0.5 * (norm[:, 0] + norm[:, -1])) * step
+    t = (offsets[-1] - area).reshape(4, n_samples)
+    good = ok.reshape(4, n_samples) & (np.abs(t) < reach)
+    edge_all = base + t[:, :, None] * nrms[:, None, :]
     lines: list[tuple[FloatArray, FloatArray]] = []  # (point, unit direction), undistorted
     for i in range(4):
-        a, b = c[i], c[(i + 1) % 4]
-        side = b - a
-        length = float(np.hypot(*side))
-        if length < 8.0:
+        if good[i].sum() < max(4, n_samples // 3):
             return None
-        d = side / length
-        nrm = np.array([-d[1], d[0]])
-        if np.dot(nrm, (a + b) / 2 - centre) < 0:
-            nrm = -nrm  # outward, towards the quiet zone
-        cell = length / cells
-        reach = float(np.clip(0.3 * cell, 1.5, 4.0))
-        n_samples = int(np.clip(length / 2.0, 6, 48))
-        s = np.linspace(0.12, 0.88, n_samples)
-        offsets = np.arange(-reach, reach + 1e-9, 0.25)
-        base = a[None, :] + s[:, None] * side[None, :]
-        pts = base[:, None, :] + offsets[None, :, None] * nrm[None, None, :]
-        mx = pts[..., 0].astype(np.float32)
-        my = pts[..., 1].astype(np.float32)
-        if mx.min() < 0 or my.min() < 0 or mx.max() > w - 1 or my.max() > h - 1:
-            return None  # an edge at the image border: its profile is cut
-        prof = cv2.remap(img, mx, my, cv2.INTER_LINEAR)
-        k = max(1, len(offsets) // 6)
-        dark = prof[:, :k].mean(axis=1)
-        light = prof[:, -k:].mean(axis=1)
-        ok = (light - dark) > min_contrast
-        if ok.sum() < max(4, n_samples // 3):
-            return None
-        # Edge position by the area method: for a monotone step of any symmetric blur (and
-        # for a pixel-area-sampled step under linear interpolation) the edge sits at
-        # ``t_end - integral of the normalised profile``. Unlike a half-level crossing it
-        # has no bias depending on where the edge falls between pixel centres.
-        norm = (prof[ok] - dark[ok, None]) / (light[ok] - dark[ok])[:, None]
-        step = offsets[1] - offsets[0]
-        area = (norm.sum(axis=1) - 0.5 * (norm[:, 0] + norm[:, -1])) * step
-        t = offsets[-1] - area
-        inside = np.abs(t) < reach
-        edge_pts = base[ok][inside] + t[inside, None] * nrm[None, :]
-        if len(edge_pts) < 4:
-            return None
-        e = _undistort_px(np.asarray(edge_pts, dtype=np.float64), camera)
-        mean = e.mean(axis=0)
-        _, _, vt = np.linalg.svd(e - mean)
-        direction = vt[0]
-        resid = (e - mean) @ vt[1]
+        e = _undistort_px(edge_all[i][good[i]], camera)
+        line = _fit_line(e)
         # One robust pass: drop points far off the line (a nick, a specular glint).
+        resid = (e - line[0]) @ np.array([-line[1][1], line[1][0]])
         keep = np.abs(resid) < max(0.3, 3.0 * float(np.std(resid)))
         if keep.sum() >= 4 and not keep.all():
-            mean = e[keep].mean(axis=0)
-            _, _, vt = np.linalg.svd(e[keep] - mean)
-            direction = vt[0]
-        lines.append((mean, direction))
+            line = _fit_line(e[keep])
+        lines.append(line)
     out = np.zeros((4, 2))
     for i in range(4):
         # Corner i is where side i-1 (ending at it) meets side i (starting at it).
@@ -133,6 +130,15 @@ def refine_corners_from_edges(
     if np.max(np.linalg.norm(out - c, axis=1)) > max(1.5, 0.35 * _side(c) / cells):
         return None
     return out
+
+
+def _fit_line(points: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Total least squares: the centroid and the principal direction (2x2 eigenproblem)."""
+    mean = points.mean(axis=0)
+    d = points - mean
+    sxx, syy, sxy = float(d[:, 0] @ d[:, 0]), float(d[:, 1] @ d[:, 1]), float(d[:, 0] @ d[:, 1])
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    return mean, np.array([math.cos(angle), math.sin(angle)])
 
 
 def _side(c: FloatArray) -> float:
