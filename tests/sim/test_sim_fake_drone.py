@@ -48,6 +48,16 @@ def test_ref_without_base_bits_still_works() -> None:
     assert cs.motion(0.01).emergency
 
 
+def test_unknown_or_truncated_commands_do_not_spoil_the_datagram() -> None:
+    cs = CommandState()
+    accepted = cs.receive_datagram(
+        b"AT*REF=1,290718208\rAT*ZAP=2,1\rAT*PCMD=3,1,0,0,0,0\rAT*REF=4,29071", 0.0
+    )
+    assert accepted == [at.TAKEOFF, at.Pcmd()]
+    assert cs.stats.malformed == 2
+    assert cs.motion(0.0).fly and cs.motion(0.0).progressive
+
+
 def test_emergency_bit_toggles_on_each_rising_edge() -> None:
     cs = CommandState()
     cs.receive([(1, at.EMERGENCY), (2, at.LAND)], 0.0)  # a pulse shorter than one step

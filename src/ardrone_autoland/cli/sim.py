@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import signal
 
 import click
 
@@ -38,6 +39,11 @@ async def serve(
         scenario,
         control_port=control_port,
     ) as drone:
+        # `kill` stops it as cleanly as Ctrl-C: sockets closed, worker thread joined.
+        task = asyncio.current_task()
+        if task is not None:
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, task.cancel)
         # One line on stdout when ready, so scripts and tests can wait for it.
         click.echo(
             f"fake AR.Drone 2.0 ready on {host}: at {drone.at_port}/udp "
@@ -73,7 +79,7 @@ def command(
 ) -> None:
     """Run a fake AR.Drone 2.0 (AT 5556, navdata 5554, video 5555) until Ctrl-C."""
     configure_logging(level=logging.DEBUG if verbose else logging.INFO)
-    with contextlib.suppress(KeyboardInterrupt):
+    with contextlib.suppress(KeyboardInterrupt, asyncio.CancelledError):
         asyncio.run(
             serve(
                 scenario,

@@ -140,10 +140,21 @@ class CommandState:
         """Decode one AT datagram and apply its commands; returns the ones accepted."""
         try:
             decoded = at.decode(datagram)
-        except AtCommandError as exc:
-            self.stats = _bump(self.stats, malformed=1)
-            log.debug("at_malformed", error=str(exc), size_bytes=len(datagram))
-            return []
+        except AtCommandError:
+            # The firmware parses command by command: one unknown (AT*ZAP, AT*PWM, ...) or
+            # truncated command does not take the valid ones of the datagram with it.
+            decoded = []
+            *pieces, tail = datagram.split(b"\r")
+            if tail.strip():  # a command cut off before its \r is never executed
+                self.stats = _bump(self.stats, malformed=1)
+            for piece in pieces:
+                if not piece.strip():
+                    continue
+                try:
+                    decoded.extend(at.decode(piece.strip() + b"\r"))
+                except AtCommandError as exc:
+                    self.stats = _bump(self.stats, malformed=1)
+                    log.debug("at_malformed", error=str(exc), size_bytes=len(piece))
         return self.receive(decoded, now_s)
 
     def receive(self, commands: list[tuple[int, at.AtCommand]], now_s: float) -> list[at.AtCommand]:
