@@ -344,9 +344,16 @@ async def test_video_latency_delays_the_frames() -> None:
 
     # The fastest frame of each run: render + encode time varies with the machine's load,
     # its minimum much less.
-    base = min(delays(await _video(Scenario(**ABOVE), 0.8)))
-    late = min(delays(await _video(Scenario(**ABOVE, video_latency_s=0.3), 1.0)))
-    assert late - base == pytest.approx(0.3, abs=0.04)
+    base = delays(await _video(Scenario(**ABOVE), 0.8))
+    late = delays(await _video(Scenario(**ABOVE, video_latency_s=0.3), 1.0))
+    assert min(late) - min(base) == pytest.approx(0.3, abs=0.04)
+    jittery = delays(await _video(Scenario(**ABOVE, video_jitter_s=0.3, seed=3), 1.5))
+
+    def spread(xs: list[float]) -> float:
+        return float(np.percentile(xs, 90) - np.percentile(xs, 10))
+
+    # Uniform 0..0.3 s, kept in order: the 10-90 % spread grows by about 0.2 s.
+    assert spread(jittery) > spread(base) + 0.1
 
 
 async def test_video_stalls_leave_gaps() -> None:
