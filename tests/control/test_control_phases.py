@@ -185,3 +185,14 @@ def test_enter_resets_and_counts() -> None:
 def test_unknown_strategy_is_refused() -> None:
     with pytest.raises(ValueError, match="strategy"):
         ControllerConfig(strategy="bang-bang")  # type: ignore[arg-type]
+
+
+def test_no_navdata_yet_counts_from_the_first_tick() -> None:
+    # The first navdata packets may be lost: that is not a lost link at once...
+    first = Observation(time_s=10.0, estimate=obs(10.0, pos=(0.5, 0.0, 1.0)).estimate)
+    _, s = step(ControllerState(), first, CFG)
+    assert s.phase is Phase.APPROACH
+    # ...but no navdata at all for longer than the link timeout is.
+    later = Observation(10.0 + CFG.link_timeout_s + 0.1, obs(11.2, pos=(0.5, 0.0, 1.0)).estimate)
+    _, s = step(s, later, CFG)
+    assert s.phase is Phase.ABORT and s.reason == AbortReason.LINK_LOST

@@ -106,3 +106,47 @@ def test_time_going_backwards_hovers() -> None:
     _, s = step(ControllerState(), Observation(1.0, est, 1.0), cfg)
     cmd, s2 = step(s, Observation(0.5, est, 0.5), cfg)
     assert cmd.hover and s2 is s
+
+
+def _centre_obs(t: float, x: float, vx: float = 0.0) -> Observation:
+    est = Estimate(t, (x, 0.0, 1.0), (vx, 0.0, 0.0), 0.0, (0.01, 0.01, 0.01), t - 0.05)
+    return Observation(t, est, t)
+
+
+def test_slicing_alternates_hover_and_moves_towards_the_marker() -> None:
+    cfg = ControllerConfig()
+    state = ControllerState()
+    kinds = []
+    for i in range(40):
+        cmd, state = step(state, _centre_obs(i * 0.03, 0.2), cfg)
+        kinds.append("H" if cmd.hover else "M")
+        if not cmd.hover:
+            # The marker is at -x from the drone; at yaw 0, world -x is to the left: roll < 0.
+            assert cmd.roll < 0 and abs(cmd.pitch) < 1e-9
+    assert state.phase is Phase.CENTER
+    assert kinds[0] == "H" and "M" in kinds
+    assert "".join(kinds).count("HM") >= 2  # halting, moving, halting, moving ...
+
+
+def test_wind_mode_after_slots_make_no_headway() -> None:
+    # The drone stays 20 cm off, at rest, slot after slot: switch to the active hold,
+    # whose velocity integral then builds up against the (unseen) wind.
+    cfg = ControllerConfig()
+    state = ControllerState()
+    t = 0.0
+    for _ in range(2000):
+        t += 0.03
+        cmd, state = step(state, _centre_obs(t, 0.2), cfg)
+        if state.active_halt:
+            break
+    assert state.active_halt and state.slicing.slots > cfg.max_slots
+    for _ in range(30):
+        t += 0.03
+        cmd, state = step(state, _centre_obs(t, 0.2), cfg)
+        assert not cmd.hover
+    assert state.velocity_integral[0] < -0.05  # pushing towards -x, the marker
+    no_wind = ControllerConfig(adaptive_halt=False)
+    state = ControllerState()
+    for i in range(2000):
+        _, state = step(state, _centre_obs(i * 0.03, 0.2), no_wind)
+    assert not state.active_halt

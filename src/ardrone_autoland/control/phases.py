@@ -55,7 +55,7 @@ class ControllerConfig:
     slicing: SlicingConfig = field(default_factory=SlicingConfig)
     xy_pid: PidConfig = XY_PID
     # ALIGN / DESCEND hold the centre with a gentle proportional velocity set-point.
-    hold_kp: float = 0.6
+    hold_kp: float = 1.0
     hold_max_speed_m_s: float = 0.08
     yaw_pid: PidConfig = YAW_PID
     altitude_pid: PidConfig = ALTITUDE_PID
@@ -74,7 +74,17 @@ class ControllerConfig:
     # tilt = ff * v_des + kp * (v_des - v), in PCMD units per m/s, limited to max_tilt.
     velocity_ff: float = 0.25
     velocity_kp: float = 0.8
+    # Integral of the velocity error (PCMD per m/s per s): learns the trim error and the
+    # wind, which a progressive command does not compensate by itself.
+    velocity_ki: float = 0.4
+    velocity_integral_limit: float = 0.2
     max_tilt: float = 0.35
+    # Wind: when a halting slot times out (the drone's own hover cannot stop it) or more
+    # than max_slots slots have not centred the drone, centre and hold with the velocity
+    # loop and its integral (which learns the wind) for the rest of the landing.
+    adaptive_halt: bool = True
+    max_slots: int = 8
+    wind_center_speed_m_s: float = 0.15  # hold-loop speed limit for centring in wind
     # The paper turns the motors off below the touchdown height (the AR.Drone is built to
     # drop 20 cm): the firmware's landing manoeuvre would drift for half a second in the
     # ground effect first. False sends a normal land command instead.
@@ -100,6 +110,8 @@ class ControllerState:
     yaw_pid: PidState = field(default_factory=PidState)
     altitude_pid: PidState = field(default_factory=PidState)
     transitions: int = 0
+    velocity_integral: tuple[float, float] = (0.0, 0.0)  # world-frame PCMD bias
+    active_halt: bool = False
 
     @property
     def done(self) -> bool:
@@ -156,7 +168,9 @@ def global_abort(state: ControllerState, obs: Observation, config: ControllerCon
     """The abort reason that applies whatever the phase, or None."""
     if obs.emergency:
         return AbortReason.EMERGENCY
-    if obs.navdata_age_s > config.link_timeout_s:
+    # No navdata yet counts from the first tick (the first packets may be lost).
+    since = obs.navdata_time_s if obs.navdata_time_s is not None else state.start_s
+    if since is not None and obs.time_s - since > config.link_timeout_s:
         return AbortReason.LINK_LOST
     if obs.battery_pct < config.battery_min_pct:
         return AbortReason.BATTERY_LOW

@@ -18,7 +18,7 @@ Each slot is planned from a pose measured at rest, so latency cannot accumulate.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,6 +44,7 @@ class SlicingState:
     vx_cmd_m_s: float = 0.0
     vy_cmd_m_s: float = 0.0
     slots: int = 0
+    halt_timeouts: int = 0  # halting slots that ended at max_halt_s, not settled
 
 
 def plan_slot(
@@ -73,13 +74,16 @@ def slicing_update(
 ) -> tuple[tuple[float, float] | None, SlicingState]:
     """One tick: a world-frame velocity command for a moving slot, or None to hover."""
     if state.slot_start_s is None:
-        return None, SlicingState(False, now_s, 0.0, 0.0, 0.0, state.slots)
+        return None, replace(state, moving=False, slot_start_s=now_s, slot_s=0.0)
     elapsed = now_s - state.slot_start_s
     if state.moving:
         if elapsed < state.slot_s:
             return (state.vx_cmd_m_s, state.vy_cmd_m_s), state
-        return None, SlicingState(False, now_s, 0.0, 0.0, 0.0, state.slots)
-    if speed_m_s < config.settle_speed_m_s or elapsed >= config.max_halt_s:
+        return None, replace(state, moving=False, slot_start_s=now_s, slot_s=0.0)
+    settled = speed_m_s < config.settle_speed_m_s
+    if settled or elapsed >= config.max_halt_s:
         t, vx, vy = plan_slot(error_x_m, error_y_m, config)
-        return (vx, vy), SlicingState(True, now_s, t, vx, vy, state.slots + 1)
+        return (vx, vy), SlicingState(
+            True, now_s, t, vx, vy, state.slots + 1, state.halt_timeouts + (not settled)
+        )
     return None, state

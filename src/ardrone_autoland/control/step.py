@@ -39,10 +39,23 @@ def velocity_to_tilt(
     v_world: tuple[float, float],
     yaw_rad: float,
     config: ControllerConfig,
+    bias_world: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[float, float]:
-    """PCMD ``(roll, pitch)`` that drive the world velocity towards ``v_des_world``."""
-    ax = config.velocity_ff * v_des_world[0] + config.velocity_kp * (v_des_world[0] - v_world[0])
-    ay = config.velocity_ff * v_des_world[1] + config.velocity_kp * (v_des_world[1] - v_world[1])
+    """PCMD ``(roll, pitch)`` that drive the world velocity towards ``v_des_world``.
+
+    ``tilt = ff * v_des + kp * (v_des - v) + bias`` per world axis, then rotated into the
+    heading frame; ``bias`` is the velocity loop's integral (trim error, wind).
+    """
+    ax = (
+        config.velocity_ff * v_des_world[0]
+        + config.velocity_kp * (v_des_world[0] - v_world[0])
+        + bias_world[0]
+    )
+    ay = (
+        config.velocity_ff * v_des_world[1]
+        + config.velocity_kp * (v_des_world[1] - v_world[1])
+        + bias_world[1]
+    )
     forward, right = world_to_heading(ax, ay, yaw_rad)
     # PCMD pitch < 0 flies forward, roll > 0 flies right (geometry.py).
     return _clamp(right, config.max_tilt), _clamp(-forward, config.max_tilt)
@@ -59,19 +72,41 @@ def _yaw_command(
     return -omega, pid
 
 
-def _hold(obs: Observation, config: ControllerConfig) -> tuple[float, float]:
+def _hold(
+    obs: Observation, config: ControllerConfig, max_speed_m_s: float | None = None
+) -> tuple[float, float]:
+    limit = config.hold_max_speed_m_s if max_speed_m_s is None else max_speed_m_s
     ex, ey = horizontal_error(obs)
-    vx = _clamp(config.hold_kp * ex, config.hold_max_speed_m_s)
-    vy = _clamp(config.hold_kp * ey, config.hold_max_speed_m_s)
-    return vx, vy
+    return _clamp(config.hold_kp * ex, limit), _clamp(config.hold_kp * ey, limit)
 
 
 def _move(
-    v_des: tuple[float, float], obs: Observation, config: ControllerConfig, gaz: float, yaw: float
-) -> Command:
+    v_des: tuple[float, float],
+    obs: Observation,
+    config: ControllerConfig,
+    gaz: float,
+    yaw: float,
+    state: ControllerState,
+    *,
+    integrate: bool = True,
+) -> tuple[Command, ControllerState]:
+    """Progressive command tracking ``v_des`` (world) with the PI velocity loop.
+
+    The integral learns only while holding still (``integrate``): while accelerating
+    into a slot or an approach, the velocity error is the manoeuvre, not a bias.
+    """
     vx, vy, _ = obs.estimate.velocity_m_s
-    roll, pitch = velocity_to_tilt(v_des, (vx, vy), obs.estimate.yaw_rad, config)
-    return Command.move(roll, pitch, gaz, yaw)
+    bx, by = state.velocity_integral
+    # Only once the wind has been detected (see adaptive_halt): without wind, the
+    # integral would mostly learn the optical-flow bias of the velocity estimate.
+    integrate = integrate and state.active_halt
+    if integrate and state.last_time_s is not None and config.velocity_ki > 0.0:
+        dt = min(0.1, max(0.0, obs.time_s - state.last_time_s))
+        lim = config.velocity_integral_limit
+        bx = _clamp(bx + config.velocity_ki * (v_des[0] - vx) * dt, lim)
+        by = _clamp(by + config.velocity_ki * (v_des[1] - vy) * dt, lim)
+    roll, pitch = velocity_to_tilt(v_des, (vx, vy), obs.estimate.yaw_rad, config, (bx, by))
+    return Command.move(roll, pitch, gaz, yaw), replace(state, velocity_integral=(bx, by))
 
 
 def _altitude(
@@ -117,7 +152,7 @@ def _command(
         if phase is Phase.SEARCH:
             gaz, ap = _altitude(state, obs, config.search_altitude_m, config)
         state = replace(state, x_pid=xp, y_pid=yp, altitude_pid=ap)
-        return _move((ux, uy), obs, config, gaz, 0.0), state
+        return _move((ux, uy), obs, config, gaz, 0.0, state, integrate=False)
     blind = phase is Phase.DESCEND and obs.estimate.position_m[2] < config.blind_altitude_m
     if not marker_seen(obs, config) and not blind:
         return HOVER_COMMAND, state  # briefly unseen: let the drone's own loop hold still
@@ -131,15 +166,26 @@ def _command(
             state = replace(state, x_pid=xp, y_pid=yp)
             forward, right = world_to_heading(ux, uy, obs.estimate.yaw_rad)
             return Command.move(right, -forward, 0.0, 0.0), state
+        if state.active_halt:
+            # Wind: hover mode cannot stop the drone, so slots would not be planned from
+            # rest. Centre with the hold loop, whose velocity integral learns the wind.
+            return _move(
+                _hold(obs, config, config.wind_center_speed_m_s), obs, config, 0.0, 0.0, state
+            )
         v_cmd, sl = slicing_update(state.slicing, ex, ey, math.hypot(vx, vy), now, config.slicing)
+        stuck = sl.halt_timeouts > state.slicing.halt_timeouts or sl.slots > config.max_slots
+        if stuck and config.adaptive_halt:
+            # The drone's own hover cannot stop it, or the slots make no headway: wind.
+            # From now on centre and hold with the velocity loop's integral.
+            state = replace(state, active_halt=True)
         state = replace(state, slicing=sl)
         if v_cmd is None:
             return HOVER_COMMAND, state
-        return _move(v_cmd, obs, config, 0.0, 0.0), state
+        return _move(v_cmd, obs, config, 0.0, 0.0, state, integrate=False)
     yaw, yp = _yaw_command(state, obs, config)
     state = replace(state, yaw_pid=yp)
     if phase is Phase.ALIGN:
-        return _move(_hold(obs, config), obs, config, 0.0, yaw), state
+        return _move(_hold(obs, config), obs, config, 0.0, yaw, state)
     # DESCEND: never climbs.
     gaz, ap = _altitude(state, obs, config.descend_setpoint_m, config)
     gaz = min(0.0, gaz, -config.min_descent_gaz)
@@ -149,7 +195,7 @@ def _command(
         gaz = 0.0  # do not touch down misaligned: wait for the yaw PID
     if aligned:
         yaw = 0.0
-    return _move(_hold(obs, config), obs, config, gaz, yaw), state
+    return _move(_hold(obs, config), obs, config, gaz, yaw, state)
 
 
 def _finite_observation(obs: Observation) -> bool:
