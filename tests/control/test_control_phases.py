@@ -196,3 +196,17 @@ def test_no_navdata_yet_counts_from_the_first_tick() -> None:
     later = Observation(10.0 + CFG.link_timeout_s + 0.1, obs(11.2, pos=(0.5, 0.0, 1.0)).estimate)
     _, s = step(s, later, CFG)
     assert s.phase is Phase.ABORT and s.reason == AbortReason.LINK_LOST
+
+
+def test_descent_pauses_off_centre_and_touchdown_waits() -> None:
+    # 7 cm off (inside the 9 cm hysteresis, outside the 5 cm tolerance): hold the height.
+    cmd, s = step(at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.07, 0.0, 0.8), fix_s=4.95), CFG)
+    assert s.phase is Phase.DESCEND and cmd.gaz == 0.0 and cmd.roll < 0
+    # Low and off the centre: no touchdown yet.
+    _, s = step(at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.07, 0.0, 0.15), fix_s=4.95), CFG)
+    assert s.phase is Phase.DESCEND
+    # Low, centred but sliding: no touchdown yet either.
+    _, s = step(
+        at(Phase.DESCEND, 4.0), obs(5.0, pos=(0.0, 0.0, 0.15), vel=(0.1, 0.0, 0.0), fix_s=4.95), CFG
+    )
+    assert s.phase is Phase.DESCEND

@@ -218,7 +218,7 @@ def transition(
     blind = phase is Phase.DESCEND and z < config.blind_altitude_m
     aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
     if blind:
-        if z < config.touchdown_altitude_m and aligned:
+        if z < config.touchdown_altitude_m and aligned and over_centre(obs, config):
             return enter(state, Phase.TOUCHDOWN, now)
         return state
     if unseen_s > config.marker_lost_s:
@@ -237,13 +237,21 @@ def transition(
     if phase is Phase.ALIGN:
         return enter(state, Phase.DESCEND, now) if may_descend else state
     # DESCEND
-    if z < config.touchdown_altitude_m and aligned:
+    if z < config.touchdown_altitude_m and aligned and over_centre(obs, config):
         return enter(state, Phase.TOUCHDOWN, now)
     if abs(yaw_error(obs, config)) > 1.5 * max(
         config.descend_yaw_tolerance_rad, config.align_tolerance_rad
     ):
         return enter(state, Phase.ALIGN, now)
     return state
+
+
+def over_centre(obs: Observation, config: ControllerConfig) -> bool:
+    """Within the centring tolerance and not sliding off: the descent goes on only then."""
+    ex, ey = horizontal_error(obs)
+    vx, vy, _ = obs.estimate.velocity_m_s
+    slow = math.hypot(vx, vy) < 2.0 * config.settle_speed_m_s
+    return abs(ex) < config.center_tolerance_m and abs(ey) < config.center_tolerance_m and slow
 
 
 def is_centred_loose(obs: Observation, config: ControllerConfig) -> bool:

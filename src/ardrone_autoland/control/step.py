@@ -14,6 +14,7 @@ from ardrone_autoland.control.phases import (
     ControllerState,
     horizontal_error,
     marker_seen,
+    over_centre,
     transition,
     yaw_error,
 )
@@ -193,6 +194,8 @@ def _command(
     aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
     if not aligned and obs.estimate.position_m[2] < config.blind_altitude_m:
         gaz = 0.0  # do not touch down misaligned: wait for the yaw PID
+    if not over_centre(obs, config):
+        gaz = 0.0  # pushed off the centre (a gust): hold the height until back over it
     if aligned:
         yaw = 0.0
     return _move(_hold(obs, config), obs, config, gaz, yaw, state)
