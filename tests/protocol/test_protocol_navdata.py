@@ -170,6 +170,70 @@ def test_gps_block_tail_is_where_the_sdk_puts_it(capture: bytes, packet: Navdata
     assert len(gps.channels) == 12 and all(len(c) == 2 for c in gps.channels)
 
 
+def test_si_values_of_the_other_blocks(capture: bytes, packet: Navdata) -> None:
+    # Raw wire values read straight from the capture, then the SI value parse must give.
+    offsets = {t: o + 4 for o, t, _ in _block_offsets(capture)}
+
+    def wire(tag: int, fmt: str, at: int) -> Any:
+        return struct.unpack_from("<" + fmt, capture, offsets[tag] + at)[0]
+
+    raw = packet.option(nd.RawMeasures)
+    assert raw is not None
+    assert raw.vbat_v == pytest.approx(11.686)  # 11686 mV: a 3-cell LiPo at 50 %
+    assert raw.alt_temp_m == pytest.approx(0.243)
+    phys = packet.option(nd.PhysMeasures)
+    assert phys is not None
+    assert phys.accs_temp_c == pytest.approx(45.3093, abs=1e-4)
+    # Landed: about -0.96 g on z, in m/s^2.
+    assert phys.phys_accs_m_s2[2] == pytest.approx(wire(3, "f", 14) * 9.80665e-3, rel=1e-12)
+    assert phys.phys_accs_m_s2[2] == pytest.approx(-9.243, abs=1e-3)
+    assert phys.phys_gyros_rad_s[0] == pytest.approx(math.radians(wire(3, "f", 18)), rel=1e-12)
+    euler = packet.option(nd.EulerAngles)
+    assert euler is not None
+    assert euler.theta_a_rad == pytest.approx(math.radians(4.866), rel=1e-12)
+    assert euler.phi_a_rad == pytest.approx(math.radians(2.024), rel=1e-12)
+    alt = packet.option(nd.Altitude)
+    assert alt is not None
+    assert (alt.altitude_vision_m, alt.altitude_raw_m) == (0.243, 0.243)
+    assert alt.altitude_ref_m == 0.0 and alt.altitude_vz_m_s == 0.0
+    pres = packet.option(nd.PressureRaw)
+    assert pres is not None
+    assert (pres.temperature_c, pres.pressure_pa) == (pytest.approx(43.5), 101586)
+    mag = packet.option(nd.Magneto)
+    assert mag is not None
+    # Degrees on the wire: the fusion heading is within 0.001 deg of the demo psi (1.933).
+    assert packet.demo is not None
+    assert mag.heading_fusion_unwrapped_rad == pytest.approx(packet.demo.psi_rad, abs=2e-5)
+    assert mag.magneto_raw_mgauss[0] == 189.0
+    wind = packet.option(nd.WindSpeed)
+    assert wind is not None and wind.wind_speed_m_s == 0.0
+    kal = packet.option(nd.KalmanPressure)
+    assert kal is not None and kal.offset_pressure_pa == 101580.0
+
+
+def test_scaled_fields_rebuild_exactly_from_si_values() -> None:
+    # A value set in SI goes back to the nearest wire value.
+    alt = nd.Altitude(1.5, -0.25, 0.0, 1.499, 0.0, 0.0, (0.0, 0.0, 0.0), 0, (0.0, 0.0), 0)
+    data = build_navdata(Navdata(DroneState(0), 1, 0, (alt,)))
+    assert struct.unpack_from("<ifii", data, 20) == (1500, -250.0, 0, 1499)
+    assert parse_navdata(data).options == (alt,)
+    # A quiet NaN with a payload (Python quiets signalling NaNs in struct, scaled or not).
+    nan_bits = struct.pack("<I", 0x7FC00123)
+    payload = nan_bits + struct.pack("<f", 1000.0)
+    data = build_navdata(Navdata(DroneState(0), 1, 0, (RawOption(5, payload),)))
+    euler = parse_navdata(data).options[0]
+    assert isinstance(euler, nd.EulerAngles) and math.isnan(euler.theta_a_rad)
+    assert build_navdata(parse_navdata(data)) == data
+
+
+def test_payload_size_is_the_typed_size() -> None:
+    sizes = {tag: size - 4 for tag, _, size in CAPTURE_BLOCKS}
+    for tag, cls in nd.OPTION_TYPES.items():
+        assert nd.payload_size(cls) == sizes[tag], cls.__name__
+    with pytest.raises(NavdataError):
+        nd.payload_size(RawOption)
+
+
 def test_rebuild_is_byte_exact(capture: bytes, packet: Navdata) -> None:
     assert build_navdata(packet) == capture
     assert parse_navdata(build_navdata(packet)) == packet
@@ -349,8 +413,21 @@ def _field(code: str, shape: tuple[int, ...]) -> st.SearchStrategy[Any]:
     return st.tuples(*[st.tuples(*[base] * shape[1])] * shape[0])
 
 
+def _si(value: Any, scale: float) -> Any:
+    # Wire value -> the SI value parse gives (non-finite floats pass through unscaled).
+    if isinstance(value, tuple):
+        return tuple(_si(v, scale) for v in value)
+    return value * scale if math.isfinite(value) else value
+
+
 def _generic(cls: type[nd.NavdataOption]) -> st.SearchStrategy[Any]:
-    return st.builds(cls, **{name: _field(code, shape) for name, code, shape in cls.LAYOUT})
+    # Values the wire carries exactly: generated in wire units, scaled as parse scales.
+    def field(name: str, code: str, shape: tuple[int, ...]) -> st.SearchStrategy[Any]:
+        scale = cls.SI_SCALES.get(name)
+        base = _field(code, shape)
+        return base if scale is None else base.map(lambda v: _si(v, scale))
+
+    return st.builds(cls, **{name: field(name, code, shape) for name, code, shape in cls.LAYOUT})
 
 
 # Demo values the wire can carry exactly: float32 millidegrees and mm/s, int mm.

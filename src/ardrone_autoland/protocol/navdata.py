@@ -15,10 +15,13 @@ firmware does not send. A block whose size does not match its layout, an unknown
 or a value that cannot be typed without loss is kept as :class:`RawOption`, so
 ``build_navdata(parse_navdata(b)) == b`` for any packet that parses.
 
-Only :class:`Demo` and :class:`Time`, the blocks the rest of the package consumes,
-are converted to SI units (wire units exist only inside this module). The other blocks
-keep the SDK's own units (raw sensor LSB, mg, deg/s, millidegrees, mm): they are for
-logging and diagnostics, see ``navdata_common.h`` for each field.
+Wire units exist only inside this module: :class:`Demo`, :class:`Time` and every field
+of the other blocks whose unit the SDK documents or the real capture pins down (angles,
+altitudes, accelerations, rates, battery voltage, temperature, pressure, wind, headings)
+are converted once at parse time and carry the SI unit in their name (``altitude_raw_m``,
+``phys_gyros_rad_s``, ...); ``SI_SCALES`` on each class lists the factors. The build is
+the exact inverse, so a rebuilt packet is byte-exact. Fields of undocumented unit (raw
+sensor LSB, estimator internals) keep the SDK's value and name; see ``navdata_common.h``.
 """
 
 from __future__ import annotations
@@ -75,6 +78,7 @@ __all__ = [
     "build_navdata",
     "checksum",
     "parse_navdata",
+    "payload_size",
 ]
 
 NAVDATA_MAGIC = 0x55667788
@@ -149,6 +153,8 @@ class NavdataOption:
     TAG: ClassVar[int]
     # (field, struct code, shape) for the table-driven options 2..27; () for the rest.
     LAYOUT: ClassVar[tuple[tuple[str, str, tuple[int, ...]], ...]] = ()
+    # field -> factor from its wire unit to the SI unit in its name (parse multiplies).
+    SI_SCALES: ClassVar[Mapping[str, float]] = MappingProxyType({})
 
 
 @dataclass(frozen=True, slots=True)
@@ -232,49 +238,64 @@ def _register(codec: _Codec) -> None:
     _CODECS_BY_CLASS[codec.cls] = codec
 
 
-def _layout(tag: int, layout: tuple[_Field, ...]) -> Callable[[type[_T]], type[_T]]:
-    """Register a dataclass as option ``tag`` with a packed little-endian ``layout``."""
+def _layout(
+    tag: int, layout: tuple[_Field, ...], scales: Mapping[str, float] | None = None
+) -> Callable[[type[_T]], type[_T]]:
+    """Register a dataclass as option ``tag`` with a packed little-endian ``layout``.
+
+    ``scales`` maps a field to the factor from its wire unit to SI (millidegrees -> rad:
+    pi/180000): parse multiplies, build divides (and rounds integer codes), so SI values
+    exist outside this module and the wire units stay here. Non-finite floats pass
+    through unscaled: NaN * k may change a NaN's payload bits, and a rebuild must be
+    byte-exact.
+    """
+    scales = dict(scales or {})
 
     def wrap(cls: type[_T]) -> type[_T]:
         names = tuple(f.name for f in fields(cls))  # type: ignore[arg-type]
         if names != tuple(name for name, _, _ in layout):
             raise TypeError(f"{cls.__name__}: fields {names} do not match the layout")
+        unknown = set(scales) - set(names)
+        if unknown:
+            raise TypeError(f"{cls.__name__}: scales for unknown fields {sorted(unknown)}")
         fmt = "<" + "".join(
             code if code.endswith("s") else f"{math.prod(shape)}{code}" for _, code, shape in layout
         )
         st = struct.Struct(fmt)
-        # Per field: (start, end, row) into the flat unpacked tuple; row 0 = scalar,
-        # -1 = flat tuple, m > 0 = tuple of rows of m. Precomputed: this runs 200x/s.
-        plan: list[tuple[int, int, int]] = []
+        # Per field: (start, end, row, scale, integer) into the flat unpacked tuple; row
+        # 0 = scalar, -1 = flat tuple, m > 0 = tuple of rows of m; scale 0.0 = none.
+        # Precomputed: this runs 200x/s.
+        plan: list[tuple[int, int, int, float, bool]] = []
         i = 0
-        for _, code, shape in layout:
+        for name, code, shape in layout:
             n = 1 if code.endswith("s") else math.prod(shape)
-            plan.append((i, i + n, 0 if not shape else -1 if len(shape) == 1 else shape[1]))
+            row = 0 if not shape else -1 if len(shape) == 1 else shape[1]
+            plan.append((i, i + n, row, scales.get(name, 0.0), code not in "fd"))
             i += n
-        scalars_only = all(row == 0 for _, _, row in plan)
+        scalars_only = not scales and all(row == 0 for _, _, row, _, _ in plan)
 
         def parse(payload: bytes) -> NavdataOption:
             flat = st.unpack(payload)
             if scalars_only:
                 return cls(*flat)
             args: list[Any] = []
-            for a, b, row in plan:
+            for a, b, row, k, _ in plan:
                 if row == 0:
-                    args.append(flat[a])
+                    args.append(_to_si(flat[a], k) if k else flat[a])
                 elif row < 0:
-                    args.append(flat[a:b])
+                    args.append(tuple(_to_si(v, k) for v in flat[a:b]) if k else flat[a:b])
                 else:
                     args.append(tuple(flat[j : j + row] for j in range(a, b, row)))
             return cls(*args)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
-            for (name, _, _), (_, _, row) in zip(layout, plan, strict=True):
+            for (name, _, _), (_, _, row, k, integer) in zip(layout, plan, strict=True):
                 value = getattr(option, name)
                 if row == 0:
-                    flat.append(value)
+                    flat.append(_to_wire(value, k, integer) if k else value)
                 elif row < 0:
-                    flat.extend(value)
+                    flat.extend((_to_wire(v, k, integer) for v in value) if k else value)
                 else:
                     for r in value:
                         flat.extend(r)
@@ -282,10 +303,40 @@ def _layout(tag: int, layout: tuple[_Field, ...]) -> Callable[[type[_T]], type[_
 
         cls.TAG = tag
         cls.LAYOUT = layout
+        cls.SI_SCALES = MappingProxyType(scales)
         _register(_Codec(cls, st.size, parse, build))
         return cls
 
     return wrap
+
+
+def _to_si(wire: float, scale: float) -> float:
+    return wire * scale if math.isfinite(wire) else wire
+
+
+def _to_wire(si: float, scale: float, integer: bool) -> float:
+    if integer:
+        return round(si / scale)
+    return si / scale if math.isfinite(si) else si
+
+
+# Wire unit -> SI factors for the scaled fields of options 2..27.
+_MM = 1e-3  # mm -> m, mm/s -> m/s, mV -> V
+_MDEG = math.pi / 180_000.0  # millidegrees -> rad
+_DEG = math.pi / 180.0  # deg -> rad, deg/s -> rad/s
+_MILLI_G = 9.80665e-3  # mg -> m/s^2 (standard gravity)
+
+
+def payload_size(option: type[NavdataOption]) -> int:
+    """The payload bytes of a typed option block (without the 4-byte tag/size prefix).
+
+    The size the firmware sends and the only size that parses as ``option``; any other
+    size is kept as :class:`RawOption`. Add 4 for the block's wire size.
+    """
+    codec = _CODECS_BY_CLASS.get(option)
+    if codec is None:
+        raise NavdataError(f"not a typed navdata option: {option!r}")
+    return codec.size
 
 
 def _s(*names: str, code: str = "f") -> tuple[_Field, ...]:
@@ -298,7 +349,7 @@ def _s(*names: str, code: str = "f") -> tuple[_Field, ...]:
         ("raw_accs", "H", (3,)),
         ("raw_gyros", "h", (3,)),
         ("raw_gyros_110", "h", (2,)),
-        ("vbat_raw", "I", ()),
+        ("vbat_v", "I", ()),
         *_s(
             "us_debut_echo",
             "us_fin_echo",
@@ -312,18 +363,24 @@ def _s(*names: str, code: str = "f") -> tuple[_Field, ...]:
             code="H",
         ),
         ("sum_echo", "I", ()),
-        ("alt_temp_raw", "i", ()),
+        ("alt_temp_m", "i", ()),
         ("gradient", "h", ()),
     ),
+    {"vbat_v": _MM, "alt_temp_m": _MM},
 )
 @dataclass(frozen=True, slots=True)
 class RawMeasures(NavdataOption):
-    """Option 2, ``navdata_raw_measures_t``: raw IMU, battery (mV) and sonar echo data."""
+    """Option 2, ``navdata_raw_measures_t``: raw IMU (LSB), battery and sonar echo data.
+
+    ``vbat_v`` is the SDK's ``vbat_raw`` (mV on the wire); ``alt_temp_m`` its
+    ``alt_temp_raw``, the raw sonar altitude (mm on the wire; it equals the altitude
+    block's ``altitude_raw`` in the real capture).
+    """
 
     raw_accs: tuple[int, int, int]
     raw_gyros: tuple[int, int, int]
     raw_gyros_110: tuple[int, int]
-    vbat_raw: int
+    vbat_v: float
     us_debut_echo: int
     us_fin_echo: int
     us_association_echo: int
@@ -334,28 +391,34 @@ class RawMeasures(NavdataOption):
     flag_echo_ini: int
     nb_echo: int
     sum_echo: int
-    alt_temp_raw: int
+    alt_temp_m: float
     gradient: int
 
 
 @_layout(
     3,
     (
-        ("accs_temp", "f", ()),
+        ("accs_temp_c", "f", ()),
         ("gyro_temp", "H", ()),
-        ("phys_accs", "f", (3,)),
-        ("phys_gyros", "f", (3,)),
+        ("phys_accs_m_s2", "f", (3,)),
+        ("phys_gyros_rad_s", "f", (3,)),
         *_s("alim3v3", "vref_epson", "vref_idg", code="I"),
     ),
+    {"phys_accs_m_s2": _MILLI_G, "phys_gyros_rad_s": _DEG},
 )
 @dataclass(frozen=True, slots=True)
 class PhysMeasures(NavdataOption):
-    """Option 3, ``navdata_phys_measures_t``: calibrated accelerometers and gyros."""
+    """Option 3, ``navdata_phys_measures_t``: calibrated accelerometers and gyros.
 
-    accs_temp: float
+    Body axes as the SDK's. On the wire ``phys_accs`` is in mg (a landed drone reads about
+    -1000 on z) and ``phys_gyros`` in deg/s; ``accs_temp_c`` is the accelerometer
+    temperature in deg C. ``gyro_temp`` and the three reference voltages are raw LSB.
+    """
+
+    accs_temp_c: float
     gyro_temp: int
-    phys_accs: Vec3
-    phys_gyros: Vec3
+    phys_accs_m_s2: Vec3
+    phys_gyros_rad_s: Vec3
     alim3v3: int
     vref_epson: int
     vref_idg: int
@@ -369,13 +432,16 @@ class GyrosOffsets(NavdataOption):
     offset_g: Vec3
 
 
-@_layout(5, _s("theta_a", "phi_a"))
+@_layout(5, _s("theta_a_rad", "phi_a_rad"), {"theta_a_rad": _MDEG, "phi_a_rad": _MDEG})
 @dataclass(frozen=True, slots=True)
 class EulerAngles(NavdataOption):
-    """Option 5, ``navdata_euler_angles_t``: accelerometer-only angles (millidegrees)."""
+    """Option 5, ``navdata_euler_angles_t``: accelerometer-only pitch and roll.
 
-    theta_a: float
-    phi_a: float
+    Millidegrees on the wire, like the demo angles.
+    """
+
+    theta_a_rad: float
+    phi_a_rad: float
 
 
 @_layout(
@@ -487,25 +553,35 @@ class Pwm(NavdataOption):
 @_layout(
     10,
     (
-        ("altitude_vision", "i", ()),
-        ("altitude_vz", "f", ()),
-        ("altitude_ref", "i", ()),
-        ("altitude_raw", "i", ()),
+        ("altitude_vision_m", "i", ()),
+        ("altitude_vz_m_s", "f", ()),
+        ("altitude_ref_m", "i", ()),
+        ("altitude_raw_m", "i", ()),
         *_s("obs_acc_z", "obs_alt"),
         ("obs_x", "f", (3,)),
         ("obs_state", "I", ()),
         ("est_vb", "f", (2,)),
         ("est_state", "I", ()),
     ),
+    {
+        "altitude_vision_m": _MM,
+        "altitude_vz_m_s": _MM,
+        "altitude_ref_m": _MM,
+        "altitude_raw_m": _MM,
+    },
 )
 @dataclass(frozen=True, slots=True)
 class Altitude(NavdataOption):
-    """Option 10, ``navdata_altitude_t`` (altitudes in mm)."""
+    """Option 10, ``navdata_altitude_t``.
 
-    altitude_vision: int
-    altitude_vz: float
-    altitude_ref: int
-    altitude_raw: int
+    The four ``altitude_*`` fields are mm (mm/s for ``altitude_vz``) on the wire. The
+    observer and estimator internals (``obs_*``, ``est_*``) keep the SDK's values.
+    """
+
+    altitude_vision_m: float
+    altitude_vz_m_s: float
+    altitude_ref_m: float
+    altitude_raw_m: float
     obs_acc_z: float
     obs_alt: float
     obs_x: Vec3
@@ -696,45 +772,61 @@ class Games(NavdataOption):
 
 @_layout(
     21,
-    (("up", "i", ()), ("ut", "h", ()), *_s("temperature_meas", "pression_meas", code="i")),
+    (("up", "i", ()), ("ut", "h", ()), *_s("temperature_c", "pressure_pa", code="i")),
+    {"temperature_c": 0.1},
 )
 @dataclass(frozen=True, slots=True)
 class PressureRaw(NavdataOption):
-    """Option 21, ``navdata_pressure_raw_t`` (18 bytes, unaligned)."""
+    """Option 21, ``navdata_pressure_raw_t`` (18 bytes, unaligned).
+
+    ``up`` / ``ut`` are the barometer's raw ADC words. ``temperature_c`` is the SDK's
+    ``temperature_meas`` (0.1 deg C on the wire) and ``pressure_pa`` its
+    ``pression_meas`` (Pa; about 101 kPa in the real capture).
+    """
 
     up: int
     ut: int
-    temperature_meas: int
-    pression_meas: int
+    temperature_c: float
+    pressure_pa: int
 
 
 @_layout(
     22,
     (
         *_s("mx", "my", "mz", code="h"),
-        ("magneto_raw", "f", (3,)),
-        ("magneto_rectified", "f", (3,)),
-        ("magneto_offset", "f", (3,)),
-        *_s("heading_unwrapped", "heading_gyro_unwrapped", "heading_fusion_unwrapped"),
+        ("magneto_raw_mgauss", "f", (3,)),
+        ("magneto_rectified_mgauss", "f", (3,)),
+        ("magneto_offset_mgauss", "f", (3,)),
+        *_s("heading_unwrapped_rad", "heading_gyro_unwrapped_rad", "heading_fusion_unwrapped_rad"),
         # A single char: every field after it sits at an odd offset (packed struct).
         ("magneto_calibration_ok", "B", ()),
         ("magneto_state", "I", ()),
         *_s("magneto_radius", "error_mean", "error_var"),
     ),
+    {
+        "heading_unwrapped_rad": _DEG,
+        "heading_gyro_unwrapped_rad": _DEG,
+        "heading_fusion_unwrapped_rad": _DEG,
+    },
 )
 @dataclass(frozen=True, slots=True)
 class Magneto(NavdataOption):
-    """Option 22, ``navdata_magneto_t`` (75 bytes; raw/rectified/offset in mG)."""
+    """Option 22, ``navdata_magneto_t`` (75 bytes, unaligned).
+
+    ``mx/my/mz`` are raw LSB; the field vectors stay in milligauss (the SDK's unit, named
+    in the field). The headings are degrees on the wire (the real capture's fusion
+    heading equals the demo psi).
+    """
 
     mx: int
     my: int
     mz: int
-    magneto_raw: Vec3
-    magneto_rectified: Vec3
-    magneto_offset: Vec3
-    heading_unwrapped: float
-    heading_gyro_unwrapped: float
-    heading_fusion_unwrapped: float
+    magneto_raw_mgauss: Vec3
+    magneto_rectified_mgauss: Vec3
+    magneto_offset_mgauss: Vec3
+    heading_unwrapped_rad: float
+    heading_gyro_unwrapped_rad: float
+    heading_fusion_unwrapped_rad: float
     magneto_calibration_ok: int
     magneto_state: int
     magneto_radius: float
@@ -745,17 +837,22 @@ class Magneto(NavdataOption):
 @_layout(
     23,
     (
-        *_s("wind_speed", "wind_angle", "wind_compensation_theta", "wind_compensation_phi"),
+        *_s("wind_speed_m_s", "wind_angle_rad", "wind_compensation_theta", "wind_compensation_phi"),
         ("state_x", "f", (6,)),
         ("magneto_debug", "f", (3,)),
     ),
 )
 @dataclass(frozen=True, slots=True)
 class WindSpeed(NavdataOption):
-    """Option 23, ``navdata_wind_speed_t`` (56 bytes; wind_speed m/s, wind_angle rad)."""
+    """Option 23, ``navdata_wind_speed_t`` (56 bytes).
 
-    wind_speed: float
-    wind_angle: float
+    Speed and direction are already m/s and rad on the wire (SDK comments; the angle is
+    in the North-East frame); the compensation angles and estimator states keep the SDK's
+    undocumented units.
+    """
+
+    wind_speed_m_s: float
+    wind_angle_rad: float
     wind_compensation_theta: float
     wind_compensation_phi: float
     state_x: tuple[float, float, float, float, float, float]
@@ -766,7 +863,7 @@ class WindSpeed(NavdataOption):
     24,
     (
         *_s(
-            "offset_pressure",
+            "offset_pressure_pa",
             "est_z",
             "est_zdot",
             "est_bias_pwm",
@@ -786,9 +883,9 @@ class WindSpeed(NavdataOption):
 )
 @dataclass(frozen=True, slots=True)
 class KalmanPressure(NavdataOption):
-    """Option 24, ``navdata_kalman_pressure_t``."""
+    """Option 24, ``navdata_kalman_pressure_t`` (``offset_pressure_pa``: Pa on the wire)."""
 
-    offset_pressure: float
+    offset_pressure_pa: float
     est_z: float
     est_zdot: float
     est_bias_pwm: float
@@ -836,7 +933,7 @@ class HdvideoStream(NavdataOption):
 @_layout(26, (("link_quality", "I", ()),))
 @dataclass(frozen=True, slots=True)
 class Wifi(NavdataOption):
-    """Option 26, ``navdata_wifi_t``."""
+    """Option 26, ``navdata_wifi_t`` (``link_quality``: the firmware's raw, unitless figure)."""
 
     link_quality: int
 
