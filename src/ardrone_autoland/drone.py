@@ -31,7 +31,7 @@ from typing import Literal
 import structlog
 
 from ardrone_autoland.clock import monotonic_s
-from ardrone_autoland.errors import ConfigHandshakeError, LinkLostError
+from ardrone_autoland.errors import CommandRefusedError, ConfigHandshakeError, LinkLostError
 from ardrone_autoland.protocol import at as at_codec
 from ardrone_autoland.protocol.navdata import DroneState
 from ardrone_autoland.transport.at import AtChannel
@@ -334,9 +334,14 @@ class Drone:
         if at is None:
             return
         state = sample.state
-        if state & DroneState.COM_WATCHDOG and sample.received_s - self._last_comwdg_s >= 0.05:
+        if (
+            state & DroneState.COM_WATCHDOG
+            and not state & DroneState.NAVDATA_BOOTSTRAP
+            and sample.received_s - self._last_comwdg_s >= 0.05
+        ):
             # The drone's com watchdog fired (no valid AT for a while); COMWDG resets it.
-            # Once per 50 ms is plenty even with 200 Hz full navdata.
+            # Not in bootstrap mode, as in the SDK's navdata client (ardrone_navdata_client.c
+            # acknowledges only outside bootstrap). Once per 50 ms is plenty even at 200 Hz.
             self._last_comwdg_s = sample.received_s
             self._comwdg_sent += 1
             at.send(at_codec.Comwdg())
@@ -420,8 +425,15 @@ class Drone:
         )
 
     def flat_trim(self) -> None:
-        """Tell the drone it is level (only on the ground)."""
+        """Tell the drone it is level: only on the ground, on a level surface.
+
+        Raises `CommandRefusedError` while airborne (flying by navdata, or take-off asked
+        for): the firmware ignores FTRIM in flight, and a trim taken on a tilted, moving
+        drone would bias every later hover.
+        """
         at, _, _ = self._channels()
+        if self.airborne:
+            raise CommandRefusedError("flat_trim() only on the ground; the drone is airborne")
         at.send(at_codec.Ftrim())
 
     def calibrate_magnetometer(self) -> None:

@@ -70,3 +70,7 @@ class MissionAborted(ArdroneError):
     def __init__(self, reason: str) -> None:
         self.reason = reason
         super().__init__(reason)
+
+
+class CommandRefusedError(ArdroneError):
+    """A drone command refused in the current state (e.g. flat trim while airborne)."""

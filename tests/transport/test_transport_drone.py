@@ -20,7 +20,7 @@ import pytest
 
 from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.drone import Drone
-from ardrone_autoland.errors import ConfigHandshakeError, LinkLostError
+from ardrone_autoland.errors import CommandRefusedError, ConfigHandshakeError, LinkLostError
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import Demo, DroneState, Navdata, build_navdata
 from ardrone_autoland.transport.navdata import NAVDATA_START, sequence_is_newer
@@ -285,6 +285,56 @@ async def test_emergency_bit_held_until_state_changes() -> None:
         peer.state |= DroneState.EMERGENCY
         await asyncio.sleep(0.15)
         assert peer.of_type(at.Ref)[-1].command == at.LAND  # bit released after the toggle
+
+
+async def test_emergency_toggle_also_leaves_emergency_and_hold_expires() -> None:
+    peer_state = DroneState.EMERGENCY
+    async with FakePeer() as peer, peer.drone() as drone:
+        peer.state |= peer_state
+        await wait_until(
+            lambda: bool(drone.navdata_latest and drone.navdata_latest.state & peer_state)
+        )
+        # In emergency: the same bit toggles back to normal, held until the bit clears.
+        drone.emergency(hold_s=2.0)
+        await asyncio.sleep(0.15)
+        assert peer.of_type(at.Ref)[-1].command == at.EMERGENCY
+        peer.state &= ~peer_state
+        await asyncio.sleep(0.15)
+        assert peer.of_type(at.Ref)[-1].command == at.LAND
+        # A drone that never reacts: the bit is released after hold_s, not held forever
+        # (holding it would toggle the state again as soon as the drone took it).
+        drone.emergency(hold_s=0.2)
+        await asyncio.sleep(0.1)
+        assert peer.of_type(at.Ref)[-1].command == at.EMERGENCY
+        await asyncio.sleep(0.25)
+        assert peer.of_type(at.Ref)[-1].command == at.LAND
+
+
+async def test_flat_trim_refused_while_airborne() -> None:
+    async with FakePeer() as peer, peer.drone() as drone:
+        drone.takeoff()
+        with pytest.raises(CommandRefusedError):
+            drone.flat_trim()
+        drone.land()
+        peer.state |= DroneState.FLYING  # still flying by navdata after land() was sent
+        await wait_until(lambda: drone.flying)
+        with pytest.raises(CommandRefusedError):
+            drone.flat_trim()
+        peer.state &= ~DroneState.FLYING
+        await wait_until(lambda: not drone.flying)
+        drone.flat_trim()
+        await asyncio.sleep(0.05)
+        assert len(peer.of_type(at.Ftrim)) == 1
+
+
+async def test_no_comwdg_in_bootstrap_mode() -> None:
+    # navdata_demo=None: the client leaves the drone in bootstrap (header-only navdata).
+    async with FakePeer() as peer, peer.drone(navdata_demo=None) as drone:
+        peer.state |= DroneState.COM_WATCHDOG
+        await asyncio.sleep(0.3)
+        assert drone.navdata_latest is not None
+        assert drone.navdata_latest.state & DroneState.NAVDATA_BOOTSTRAP
+        assert peer.of_type(at.Comwdg) == []
 
 
 # -- configuration handshake --------------------------------------------------------------
