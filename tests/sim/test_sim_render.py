@@ -29,6 +29,7 @@ from ardrone_autoland.sim.render import (
 )
 from ardrone_autoland.video import H264Decoder
 from ardrone_autoland.vision.camera import CameraModel
+from ardrone_autoland.vision.corners import refine_corners_from_edges
 
 CAM = CameraModel.ardrone2_bottom()
 
@@ -113,11 +114,16 @@ def test_marker_found_in_decoded_h264_stream_where_the_true_pose_projects(
 
 
 def test_marker_size_in_pixels_follows_height(renderer: Renderer) -> None:
-    det = detector(subpix=True)
+    # Corners from line fits to the edges (the project's detector): OpenCV's cornerSubPix
+    # alone shrinks a 45 px marker by about 1 % whatever the renderer does.
+    det = detector()
     for z in (0.5, 1.0, 2.0):
-        found = detect(renderer.render((0.0, 0.0, z), camera_rotation_world(0.0)), det)
-        side = np.mean(np.linalg.norm(np.diff(np.vstack([found[0], found[0][:1]]), axis=0), axis=1))
-        assert side == pytest.approx(0.13 * CAM.fx_px / z, rel=0.01)
+        img = renderer.render((0.0, 0.0, z), camera_rotation_world(0.0))
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        corners = refine_corners_from_edges(gray, detect(img, det)[0], CAM)
+        assert corners is not None
+        side = np.mean(np.linalg.norm(np.diff(np.vstack([corners, corners[:1]]), axis=0), axis=1))
+        assert side == pytest.approx(0.13 * CAM.fx_px / z, rel=0.004)
 
 
 def test_upright_marker_at_yaw_zero(renderer: Renderer) -> None:
@@ -321,3 +327,35 @@ def test_force_idr_and_sei_stripping() -> None:
     assert strip_sei(sei) == b"\x00\x00\x01\x65\x88"
     with pytest.raises(ValueError):
         enc.encode(np.zeros((368, 640, 3), np.uint8))
+
+
+def _edge_offsets_px(renderer: Renderer, z: float) -> np.ndarray:
+    """Rendered minus projected position of the four outer edges at yaw 0 (pixels).
+
+    Across a white-to-black step the normalised grey levels summed over a window give the
+    edge position exactly for any symmetric blur (a blur keeps the sum), so this measures
+    where the renderer put the edge, independently of any corner detector.
+    """
+    c = np.array([0.0123 * z, -0.007, z])
+    r = bottom_camera_rotation_world(0.0)
+    gray = cv2.cvtColor(renderer.render(c, r), cv2.COLOR_BGR2GRAY).astype(np.float64)
+    p = renderer.project_world(renderer.scene.markers[0].corners_world(), c, r)
+    white, black = 235.0, 25.0  # the printed levels of render._marker_texture
+    (x0, y0), (x1, y1) = p[0], p[2]
+    rows = gray[round(y0 + 0.3 * (y1 - y0)) : round(y0 + 0.7 * (y1 - y0))].mean(axis=0)
+    cols = gray[:, round(x0 + 0.3 * (x1 - x0)) : round(x0 + 0.7 * (x1 - x0))].mean(axis=1)
+    out = []
+    edges = ((rows, x0, True), (rows, x1, False), (cols, y0, True), (cols, y1, False))
+    for profile, edge, white_first in edges:
+        a, b = round(edge) - 3, round(edge) + 3
+        level = (profile[a : b + 1] - black) / (white - black)
+        out.append(a - 0.5 + float(np.sum(level if white_first else 1.0 - level)) - edge)
+    return np.array(out)
+
+
+def test_grid_aligned_edges_land_where_cv2_project_points_puts_them(renderer: Renderer) -> None:
+    # Heights span three pyramid levels of the marker texture, so every minification
+    # phase is crossed; a texture sampled minified moved these edges by up to 0.12 px.
+    offsets = np.array([_edge_offsets_px(renderer, z) for z in np.linspace(0.35, 2.0, 34)])
+    assert np.abs(offsets).max() < 0.07
+    assert abs(float(offsets.mean())) < 0.01  # no systematic growth or shrinkage

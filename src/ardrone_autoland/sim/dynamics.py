@@ -54,7 +54,8 @@ class ActuatorCommand:
     ``emergency`` is the *latched* emergency state of the firmware's command interpreter
     (each rising edge of REF bit 8 toggles it; sim/commands.py does that): True cuts the
     motors at once, False clears the emergency once the drone is on the ground (it is
-    then LANDED). The fields match ``sim.commands.Motion`` one to one.
+    then LANDED). :meth:`sim.commands.CommandState.motion` builds it from the latest REF
+    and PCMD.
     """
 
     roll: float = 0.0

@@ -415,8 +415,18 @@ class Renderer:
             )
         return self._effects(img, c, r_wc, effects, velocity_m_s, yaw_rate_rad_s, rng)
 
-    def _level_for(self, layer: _Layer, h_world: FloatArray, at_world: FloatArray) -> int:
-        """Pyramid level whose texel is no smaller than one screen pixel at ``at_world``."""
+    def _level_for(
+        self, layer: _Layer, h_world: FloatArray, at_world: FloatArray, *, magnify: bool = False
+    ) -> int:
+        """Pyramid level matched to the screen pixels of ``h_world`` at ``at_world``.
+
+        By default the finest level whose texel is no larger than a screen pixel (the
+        texture is minified by 1-2x: sharp, fine for the soft floor). With ``magnify`` the
+        coarsest level whose texel is no smaller than a pixel (magnified by 1-2x): the
+        bilinear ramp at each edge then spans at least one sample, so where an edge falls
+        between samples does not move it (minified, a step is sampled as a step and the
+        downsampled edge moves by up to 0.1 output px with its phase).
+        """
         p = h_world @ np.array([at_world[0], at_world[1], 1.0])
         wz = float(p[2])
         coarsest = len(layer.levels) - 1
@@ -428,7 +438,11 @@ class Renderer:
         if screen_ppm <= 0.0:
             return coarsest
         ratio = layer.ppm / screen_ppm
-        level = math.floor(math.log2(ratio)) if ratio > 1.0 else 0
+        if ratio <= 1.0:
+            return 0
+        # The small epsilon keeps an exact power of two on the level it names.
+        log_ratio = math.log2(ratio)
+        level = math.ceil(log_ratio - 1e-9) if magnify else math.floor(log_ratio + 1e-9)
         return max(0, min(level, coarsest))
 
     def _floor_level_point(self, h_world: FloatArray, size: tuple[int, int]) -> FloatArray:
@@ -496,7 +510,12 @@ class Renderer:
         for other in self._markers:
             if other is not layer and self._roi(other.corners_world, c, r_wc) is None:
                 continue
-            level = self._level_for(other, h_big, other.corners_world.mean(axis=0)[:2])
+            # Magnified, not minified: a minified step lands on the supersampled grid as a
+            # step, and its downsampled position then depends on its phase (edges at yaw 0
+            # moved by up to 0.12 px with the height; a blur after sampling cannot undo it).
+            level = self._level_for(
+                other, h_big, other.corners_world.mean(axis=0)[:2], magnify=True
+            )
             # Transparent border: only pixels inside the marker texture are written; the
             # marker's own black/white edges are interpolated inside the texture.
             cv2.warpPerspective(
