@@ -120,7 +120,7 @@ def test_marker_size_in_pixels_follows_height(renderer: Renderer) -> None:
     for z in (0.5, 1.0, 2.0):
         img = renderer.render((0.0, 0.0, z), camera_rotation_world(0.0))
         gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-        corners = refine_corners_from_edges(gray, detect(img, det)[0], CAM)
+        corners = refine_corners_from_edges(np.asarray(gray, np.uint8), detect(img, det)[0], CAM)
         assert corners is not None
         side = np.mean(np.linalg.norm(np.diff(np.vstack([corners, corners[:1]]), axis=0), axis=1))
         assert side == pytest.approx(0.13 * CAM.fx_px / z, rel=0.004)
