@@ -601,7 +601,12 @@ async def test_land_sent_when_cancelled() -> None:
             await task
         await asyncio.sleep(0.05)
         refs = _refs_after(peer, t_cancel)
-        assert refs.count(at.LAND) >= 3 and at.TAKEOFF not in refs
+        # A keepalive sent just before the cancel may be read by the peer just after it:
+        # judge from the first land on, which must never be followed by a take-off.
+        assert at.LAND in refs
+        after_land = refs[refs.index(at.LAND) :]
+        assert after_land.count(at.LAND) >= 3 and at.TAKEOFF not in after_land
+        assert refs[-1] == at.LAND
         assert ardrone_tasks() == []
 
 

@@ -280,10 +280,19 @@ def _layout(
                 return cls(*flat)
             args: list[Any] = []
             for a, b, row, k, _ in plan:
+                # Scale finite values only (``x - x == 0`` is False just for inf and NaN); inline
+                # because this runs for every field of a 200 Hz packet.
                 if row == 0:
-                    args.append(_to_si(flat[a], k) if k else flat[a])
+                    v = flat[a]
+                    if k:
+                        x = v * k
+                        v = x if x - x == 0 else v
+                    args.append(v)
                 elif row < 0:
-                    args.append(tuple(_to_si(v, k) for v in flat[a:b]) if k else flat[a:b])
+                    if k:
+                        args.append(tuple(v * k if v - v == 0 else v for v in flat[a:b]))
+                    else:
+                        args.append(flat[a:b])
                 else:
                     args.append(tuple(flat[j : j + row] for j in range(a, b, row)))
             return cls(*args)
@@ -308,10 +317,6 @@ def _layout(
         return cls
 
     return wrap
-
-
-def _to_si(wire: float, scale: float) -> float:
-    return wire * scale if math.isfinite(wire) else wire
 
 
 def _to_wire(si: float, scale: float, integer: bool) -> float:

@@ -28,7 +28,13 @@ import structlog
 from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.errors import LinkLostError, ProtocolError
 from ardrone_autoland.protocol import at as at_codec
-from ardrone_autoland.protocol.navdata import Demo, DroneState, Navdata, parse_navdata
+from ardrone_autoland.protocol.navdata import (
+    NAVDATA_WAKEUP,
+    Demo,
+    DroneState,
+    Navdata,
+    parse_navdata,
+)
 from ardrone_autoland.transport.streams import Latest, LatestStream, cancel_and_wait
 
 log = structlog.get_logger(__name__)
@@ -42,8 +48,9 @@ __all__ = [
     "sequence_is_newer",
 ]
 
-# The "start sending navdata to me" datagram (the SDK sends the int32 1, little-endian).
-NAVDATA_START = b"\x01\x00\x00\x00"
+# The "start sending navdata to me" datagram (the SDK sends the int32 1, little-endian);
+# one definition, in the codec.
+NAVDATA_START = NAVDATA_WAKEUP
 
 _SEQ_MOD = 1 << 32
 
