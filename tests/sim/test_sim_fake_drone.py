@@ -4,17 +4,20 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+from typing import Any
 
 import cv2
 import pytest
 
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.protocol import at
-from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Time, parse_navdata
+from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Time
 from ardrone_autoland.protocol.pave import PaveFramer
+from ardrone_autoland.sim import video_out
 from ardrone_autoland.sim.commands import CommandState
 from ardrone_autoland.sim.dynamics import DynamicsParams
 from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state
+from ardrone_autoland.sim.render import Renderer
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.video import H264Decoder
 
@@ -318,7 +321,6 @@ async def test_ports_are_ephemeral_and_distinct() -> None:
         ports = {a.at_port, a.navdata_port, b.at_port, b.navdata_port}
         assert len(ports) == 4 and 0 not in ports
         assert a.video_port != b.video_port
-        assert parse_navdata  # the codec the fake answers with
 
 
 # --- video -------------------------------------------------------------------------------
@@ -381,6 +383,35 @@ async def test_video_is_the_bottom_or_front_camera_one_client_at_a_time(
             assert front_ids is None or len(front_ids) == 0
     finally:
         writer.close()
+
+
+async def test_reconnecting_video_client_reuses_the_renderer_and_starts_on_an_idr(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    built: list[Renderer] = []
+
+    class CountingRenderer(Renderer):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            built.append(self)
+
+    monkeypatch.setattr(video_out, "Renderer", CountingRenderer)
+    scenario = Scenario(start_airborne=True, start_position_m=(0.0, 0.0, 1.0))
+    async with FakeDrone(scenario=scenario) as drone:
+        for _ in range(3):
+            reader, writer = await asyncio.open_connection("127.0.0.1", drone.video_port)
+            frames = await _read_frames(reader, 3)
+            writer.close()
+            await writer.wait_closed()
+            # A new encoder per client: its stream starts with SPS/PPS + IDR, decodable.
+            assert frames[0].is_idr and len(_decode(frames)) == len(frames)
+            for _ in range(100):  # the server notices the close at its next frame
+                if not drone.video_connected:
+                    break
+                await asyncio.sleep(0.01)
+        assert drone.stats.video_clients == 3 and drone.stats.video_refused == 0
+    # The textures (0.2-0.3 s) were built once, for the bottom camera only.
+    assert len(built) == 1
 
 
 @pytest.mark.parametrize(

@@ -6,6 +6,7 @@ import asyncio
 import dataclasses
 import itertools
 import statistics
+from typing import Any
 
 import click
 import cv2
@@ -26,6 +27,7 @@ from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorParams, SensorState
 from ardrone_autoland.sim.video_out import VideoPipeline
 from ardrone_autoland.vision.camera import CameraModel
+from ardrone_autoland.vision.markers import MarkerDetector
 
 FULL = (at.Config("general:navdata_demo", "FALSE"), at.Ctrl(5, 0))
 
@@ -292,7 +294,9 @@ def test_optional_knob_takes_none_and_bad_values_fail() -> None:
 
 # --- video faults ------------------------------------------------------------------------
 
-ABOVE = dict(start_airborne=True, start_position_m=(0.0, 0.0, 1.0), start_yaw_rad=0.0)
+ABOVE: dict[str, Any] = dict(
+    start_airborne=True, start_position_m=(0.0, 0.0, 1.0), start_yaw_rad=0.0
+)
 
 
 # A drone hovering perfectly still over the marker with no image noise: every run renders
@@ -371,14 +375,26 @@ async def test_video_disconnects_close_the_connection() -> None:
     assert not v.drone.video_connected
 
 
+def _still_reference(n: int) -> dict[int, bytes]:
+    """The H.264 payload of each frame number of STILL's stream, made without sockets."""
+    pipeline = VideoPipeline(STILL)
+    position_m, r = camera_pose(initial_state(STILL), False)  # no client: front camera
+    data = b"".join(pipeline.frame(position_m, r, False, 33 * i) for i in range(n))
+    return {f.frame_number: f.payload for f in PaveFramer().feed(data)}
+
+
 async def test_video_corruption_damages_that_fraction_of_frames() -> None:
+    # The reference is built offline and indexed by frame number: on a loaded machine a
+    # 1 s run delivers anywhere from 15 to 30 frames, and x264's later P frames differ
+    # from the earlier ones of the same picture, so two runs cannot be compared as sets.
+    reference = _still_reference(60)
     clean = await _video(STILL, 1.0)
-    again = await _video(STILL, 1.0)
+    assert len(clean.frames) > 10
+    # Byte-identical to the socketless render: nothing random in a clean, still run.
+    assert all(reference.get(f.frame_number) == f.payload for f in clean.frames)
     corrupt = await _video(dataclasses.replace(STILL, video_corruption=0.5, seed=2), 1.0)
-    reference = {f.payload for f in clean.frames}
-    assert len(clean.frames) > 15
-    assert all(f.payload in reference for f in again.frames)  # byte-identical runs
-    damaged = sum(f.payload not in reference for f in corrupt.frames) + corrupt.resyncs
+    damaged = sum(reference.get(f.frame_number) != f.payload for f in corrupt.frames)
+    damaged += corrupt.resyncs
     assert corrupt.drone.stats.video_bytes_corrupted > 0
     built = corrupt.drone.stats.video_frames_sent
     assert damaged / built == pytest.approx(0.5, abs=0.2)
@@ -416,3 +432,55 @@ def test_marker_id_and_size_knobs() -> None:
     sc = Scenario(**ABOVE, marker_id=23, marker_size_m=0.2)
     assert _ids_seen(sc, (0.0, 0.0, 1.0)) == {23}
     assert markers_of(sc)[0].size_m == 0.2
+
+
+def test_landing_pad_knob_renders_the_vision_pad_where_the_truth_puts_it() -> None:
+    sc = Scenario(**ABOVE, landing_pad=True)
+    pad = sc.pad()
+    assert pad is not None and pad.main.marker_id == sc.marker_id
+    # Truth and picture come from one scene: the main marker first, then the 16 small ones.
+    truth = markers_of(sc)
+    assert [m.marker_id for m in truth] == list(pad.ids)
+    for m, p in zip(truth, pad.markers, strict=True):
+        assert m.position_m[:2] == pytest.approx(p.center_xy_m) and m.size_m == p.size_m
+    # The project's own pad detector (OpenCV's default minMarkerDistanceRate drops id 0's
+    # large inner black quad, see vision.markers).
+    detector = MarkerDetector(CameraModel.ardrone2_bottom(), pad=pad)
+    pipeline = VideoPipeline(sc)
+    r = camera_pose(initial_state(sc), True)[1]
+
+    def seen(z: float) -> tuple[set[int], list]:
+        image = pipeline.render((0.004, -0.003, z), r, True)
+        return {i for i, _ in detector.detect_corners(image)}, detector.detect(image)
+
+    assert seen(0.6)[0] == set(pad.ids)
+    assert _ids_seen(Scenario(**ABOVE), (0.0, 0.0, 0.8)) == {0}  # off by default
+    # Below 0.25 m the 13 cm marker no longer fits the image; the ring still gives the
+    # pose, within a few mm of the truth.
+    for z in (0.22, 0.5):
+        ids, observations = seen(z)
+        assert (0 in ids) == (z > 0.25)
+        (obs,) = observations
+        assert obs.camera_position_m == pytest.approx((0.004, -0.003, z), abs=0.005)
+
+
+def test_landing_pad_ids_must_fit_and_stay_distinct() -> None:
+    with pytest.raises(ValueError, match="do not fit"):
+        Scenario(landing_pad=True, marker_dictionary="4X4_50")
+    with pytest.raises(ValueError, match="also a small pad marker"):
+        Scenario(landing_pad=True, marker_id=105)
+    with pytest.raises(ValueError, match="on the pad"):
+        Scenario(landing_pad=True, second_marker_id=100)
+    assert Scenario(landing_pad=True, marker_dictionary="4X4_50", pad_first_small_id=20).pad()
+
+
+def test_landing_pad_option_on_the_command_line() -> None:
+    @click.command()
+    @scenario_options
+    def cmd(scenario: Scenario) -> None:
+        pad = scenario.pad()
+        click.echo(f"{scenario.landing_pad} {None if pad is None else len(pad.markers)}")
+
+    assert CliRunner().invoke(cmd, []).output.strip() == "False None"
+    out = CliRunner().invoke(cmd, ["--landing-pad", "--pad-first-small-id", "200"])
+    assert out.output.strip() == "True 17"

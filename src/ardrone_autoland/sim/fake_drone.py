@@ -23,11 +23,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from types import TracebackType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import structlog
 
@@ -38,6 +39,9 @@ from ardrone_autoland.sim.dynamics import CtrlState, DynamicsParams, SimState, s
 from ardrone_autoland.sim.render import bottom_camera_rotation_world, front_camera_rotation_world
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorState, measure
+
+if TYPE_CHECKING:
+    from ardrone_autoland.sim.video_out import RendererCache
 
 log = structlog.get_logger(__name__)
 
@@ -120,27 +124,14 @@ class FakeDroneStats:
 
 
 def markers_of(scenario: Scenario) -> tuple[MarkerTruth, ...]:
-    markers = [
+    """Every marker of the scenario's scene (landing marker first, then its pad ring, then
+    the decoy), read off the scene the camera renders so the two cannot disagree."""
+    return tuple(
         MarkerTruth(
-            scenario.marker_id,
-            scenario.marker_size_m,
-            (0.0, 0.0, 0.0),
-            0.0,
-            scenario.marker_dictionary,
+            m.marker_id, m.size_m, (m.center_m[0], m.center_m[1], 0.0), m.yaw_rad, m.dictionary
         )
-    ]
-    if scenario.second_marker_id is not None:
-        x, y = scenario.second_marker_position_m
-        markers.append(
-            MarkerTruth(
-                scenario.second_marker_id,
-                scenario.second_marker_size_m,
-                (x, y, 0.0),
-                scenario.second_marker_yaw_rad,
-                scenario.marker_dictionary,
-            )
-        )
-    return tuple(markers)
+        for m in scenario.scene().markers
+    )
 
 
 def initial_state(scenario: Scenario) -> SimState:
@@ -260,6 +251,8 @@ class FakeDrone:
         self._control_writers: set[asyncio.StreamWriter] = set()
         self._config_requests_served = 0
         self._executor: ThreadPoolExecutor | None = None
+        # Built on the first video connection (in the worker thread), kept for the next.
+        self._renderers: RendererCache | None = None
 
     # --- lifecycle ---------------------------------------------------------------------
 
@@ -567,9 +560,13 @@ class FakeDrone:
         last_due_s = 0.0
         try:
             # Imported here: the encoder (PyAV) is only needed once a client connects.
-            from ardrone_autoland.sim.video_out import VideoPipeline
+            from ardrone_autoland.sim.video_out import RendererCache, VideoPipeline
 
-            pipeline = await loop.run_in_executor(self._executor, VideoPipeline, sc)
+            if self._renderers is None:
+                self._renderers = RendererCache(sc.scene())
+            pipeline = await loop.run_in_executor(
+                self._executor, functools.partial(VideoPipeline, sc, renderers=self._renderers)
+            )
             next_s = loop.time()
             while self._video_writer is writer and not drain_task.done():
                 now = loop.time()

@@ -258,6 +258,11 @@ def _marker_texture(spec: MarkerSpec, px_per_cell: int) -> tuple[Image, float]:
     return np.asarray(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), np.uint8), ppm
 
 
+def _overlaps(a: tuple[int, int, int, int] | None, b: tuple[int, int, int, int]) -> bool:
+    """Whether pixel box ``a`` (x0, y0, x1, y1; None = not in view) intersects ``b``."""
+    return a is not None and a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
 def _translate(dx: float, dy: float) -> FloatArray:
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
@@ -312,8 +317,14 @@ class Renderer:
         return _Layer(_pyramid(tex, 16), ppm, -hs, hs, (0.0, 0.0), 0.0, corners)
 
     def _make_marker(self, spec: MarkerSpec) -> _Layer:
-        # 128 px per cell: 7 x 128 = 896 px over 13 cm = 6900 px/m, enough for 0.3 m at 2x.
-        tex, ppm = _marker_texture(spec, 128)
+        # 128 px per cell for a 13 cm marker: 7 x 128 = 896 px over 13 cm = 6900 px/m,
+        # enough for 0.3 m at 2x. Smaller markers (a landing pad's ring) need as many
+        # texels per metre, not per cell: a power of two keeps the pyramid exact.
+        need = 128.0 * spec.size_m / 0.13
+        px_per_cell = 16
+        while px_per_cell < need and px_per_cell < 128:
+            px_per_cell *= 2
+        tex, ppm = _marker_texture(spec, px_per_cell)
         half_m = (tex.shape[0] / 2.0) / ppm
         local = np.array(
             [
@@ -508,7 +519,8 @@ class Renderer:
             cv2.resize(img[y0:y1, x0:x1], size_big, interpolation=cv2.INTER_LINEAR), np.uint8
         )
         for other in self._markers:
-            if other is not layer and self._roi(other.corners_world, c, r_wc) is None:
+            if other is not layer and not _overlaps(self._roi(other.corners_world, c, r_wc), roi):
+                # Elsewhere in the image: its warp would write nothing here.
                 continue
             # Magnified, not minified: a minified step lands on the supersampled grid as a
             # step, and its downsampled position then depends on its phase (edges at yaw 0

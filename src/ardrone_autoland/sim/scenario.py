@@ -14,14 +14,15 @@ harness) repeats exactly, and the server's fault pattern per packet repeats too.
 from __future__ import annotations
 
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from ardrone_autoland.sim.dynamics import DynamicsParams
-from ardrone_autoland.sim.render import DEFAULT_EFFECTS, RenderEffects
+from ardrone_autoland.sim.render import DEFAULT_EFFECTS, MarkerSpec, RenderEffects, Scene
 from ardrone_autoland.sim.sensors import SensorParams
+from ardrone_autoland.vision.markers import LandingPad, aruco_dictionary
 
 # At 1 m the bottom camera sees about +-0.47 m across (320 px / fx 687.6); 2.5 m sideways
 # keeps the marker out of view up to about 5 m.
@@ -60,6 +61,13 @@ class Scenario:
     )
     second_marker_size_m: float = _knob(0.13, "second marker size")
     second_marker_yaw_rad: float = _knob(0.6, "second marker rotation about world z")
+    landing_pad: bool = _knob(
+        False,
+        "render the multi-marker landing pad (vision.LandingPad.default: the marker ringed "
+        "by small ones) instead of the single marker",
+    )
+    pad_small_size_m: float = _knob(0.02, "with --landing-pad: side of the small markers")
+    pad_first_small_id: int = _knob(100, "with --landing-pad: id of the first small marker")
 
     # --- physics, sensors, image effects (their modules' parameter sets) -------------
     dynamics: DynamicsParams = field(default_factory=DynamicsParams)
@@ -118,6 +126,82 @@ class Scenario:
         ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} must be positive")
+        if self.landing_pad:
+            pad = self.pad()
+            assert pad is not None
+            known = aruco_dictionary(self.marker_dictionary).bytesList.shape[0]
+            if max(pad.ids) >= known:
+                raise ValueError(
+                    f"landing pad ids up to {max(pad.ids)} do not fit {self.marker_dictionary}"
+                    f" (0..{known - 1}): choose another --pad-first-small-id"
+                )
+            if len(set(pad.ids)) != len(pad.ids):
+                raise ValueError(f"marker id {self.marker_id} is also a small pad marker's id")
+            if self.second_marker_id is not None and self.second_marker_id in pad.ids:
+                raise ValueError(f"second marker id {self.second_marker_id} is on the pad")
+
+    def pad(self) -> LandingPad | None:
+        """The landing pad drawn around the marker (None without ``landing_pad``).
+
+        The layout the vision side detects: ``LandingPad.default`` with this scenario's
+        marker as the main one, as ``autoland marker --pad`` prints it.
+        """
+        if not self.landing_pad:
+            return None
+        return LandingPad.default(
+            main_id=self.marker_id,
+            main_size_m=self.marker_size_m,
+            small_size_m=self.pad_small_size_m,
+            first_small_id=self.pad_first_small_id,
+        )
+
+    def scene(self) -> Scene:
+        """The rendered world: the marker (or the pad), the decoy, occlusion, floor seed."""
+        main = MarkerSpec(
+            marker_id=self.marker_id,
+            size_m=self.marker_size_m,
+            dictionary=self.marker_dictionary,
+        )
+        markers = [main]
+        pad = self.pad()
+        if pad is not None:
+            # One printed sheet: the main marker's white border is the sheet, wide enough
+            # for the ring plus half a small marker of margin (vision.synthetic does the
+            # same); the small markers are drawn on it with no border of their own.
+            x0, x1, y0, y1 = pad.extent_m()
+            half_extent_m = max(-x0, x1, -y0, y1)
+            margin_m = min(m.size_m for m in pad.markers) / 2
+            main = replace(main, white_border_m=half_extent_m - main.size_m / 2 + margin_m)
+            markers = [main]
+            markers += [
+                MarkerSpec(
+                    marker_id=m.marker_id,
+                    size_m=m.size_m,
+                    dictionary=self.marker_dictionary,
+                    center_m=m.center_xy_m,
+                    white_border_m=0.0,
+                )
+                for m in pad.markers[1:]
+            ]
+        if self.second_marker_id is not None:
+            markers.append(
+                MarkerSpec(
+                    marker_id=self.second_marker_id,
+                    size_m=self.second_marker_size_m,
+                    dictionary=self.marker_dictionary,
+                    center_m=self.second_marker_position_m,
+                    yaw_rad=self.second_marker_yaw_rad,
+                )
+            )
+        occluders: tuple[tuple[float, float, float, float], ...] = ()
+        if self.marker_occlusion > 0.0:
+            # A sheet lying over the marker from its left edge (marker x < 0), covering that
+            # fraction of the black square and the white border beyond it.
+            h = self.marker_size_m / 2.0
+            margin = main.white_border_m + 0.02
+            x_max = -h + self.marker_occlusion * self.marker_size_m
+            occluders = ((-h - margin, -h - margin, x_max, h + margin),)
+        return Scene(markers=tuple(markers), floor_seed=self.seed, occluders_m=occluders)
 
     def start_position(self) -> tuple[float, float, float]:
         """Where the drone really starts: ``start_position_m``, moved aside if out of view."""

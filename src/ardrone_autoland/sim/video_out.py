@@ -2,7 +2,9 @@
 
 Blocking and CPU-bound (OpenCV warps, libx264): the server runs :meth:`VideoPipeline.frame`
 in its one video worker thread, never on the event loop. One pipeline per video
-connection, so every new client starts with an IDR frame like on the real drone.
+connection (a fresh encoder, so every new client starts with an IDR frame like on the
+real drone), sharing one :class:`RendererCache` per scene so a reconnecting client does
+not wait for the textures to be built again.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ardrone_autoland.sim.encoder import PaveVideoSource
-from ardrone_autoland.sim.render import MarkerSpec, Renderer, Scene, ardrone2_front_camera
+from ardrone_autoland.sim.render import Renderer, Scene, ardrone2_front_camera
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.vision.camera import CameraModel
 
@@ -20,55 +22,56 @@ HEIGHT_PX = 360  # the 2.0 streams 640x360 (encoded as 640x368 macroblocks)
 
 
 def scene_of(scenario: Scenario) -> Scene:
-    """The rendered world of a scenario: its marker(s), occlusion and floor seed."""
-    main = MarkerSpec(
-        marker_id=scenario.marker_id,
-        size_m=scenario.marker_size_m,
-        dictionary=scenario.marker_dictionary,
-    )
-    markers = [main]
-    if scenario.second_marker_id is not None:
-        markers.append(
-            MarkerSpec(
-                marker_id=scenario.second_marker_id,
-                size_m=scenario.second_marker_size_m,
-                dictionary=scenario.marker_dictionary,
-                center_m=scenario.second_marker_position_m,
-                yaw_rad=scenario.second_marker_yaw_rad,
-            )
-        )
-    occluders: tuple[tuple[float, float, float, float], ...] = ()
-    if scenario.marker_occlusion > 0.0:
-        # A sheet lying over the marker from its left edge (marker x < 0), covering that
-        # fraction of the black square and the white border beyond it.
-        h = scenario.marker_size_m / 2.0
-        margin = main.white_border_m + 0.02
-        x_max = -h + scenario.marker_occlusion * scenario.marker_size_m
-        occluders = ((-h - margin, -h - margin, x_max, h + margin),)
-    return Scene(markers=tuple(markers), floor_seed=scenario.seed, occluders_m=occluders)
+    """The rendered world of a scenario (:meth:`Scenario.scene`)."""
+    return scenario.scene()
+
+
+class RendererCache:
+    """The renderers of one scene, built once (0.2-0.3 s of texture preparation each)
+    and shared by the video connections that follow one another.
+
+    Not thread-safe, like :class:`Renderer`: the fake drone uses it from its one video
+    worker thread only.
+    """
+
+    def __init__(self, scene: Scene, bottom_camera: CameraModel | None = None) -> None:
+        self.scene = scene
+        self.bottom_camera = bottom_camera or CameraModel.ardrone2_bottom()
+        self._renderers: dict[bool, Renderer] = {}
+
+    def get(self, bottom: bool) -> Renderer:
+        renderer = self._renderers.get(bottom)
+        if renderer is None:
+            camera = self.bottom_camera if bottom else ardrone2_front_camera()
+            renderer = Renderer(camera, self.scene)
+            self._renderers[bottom] = renderer
+        return renderer
 
 
 class VideoPipeline:
-    """Render -> H.264 -> PaVE for one video connection (not thread-safe: one thread)."""
+    """Render -> H.264 -> PaVE for one video connection (not thread-safe: one thread).
 
-    def __init__(self, scenario: Scenario, bottom_camera: CameraModel | None = None) -> None:
+    ``renderers`` lets successive connections share the scene's renderers (the server
+    keeps one :class:`RendererCache`); without it the pipeline makes its own.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        bottom_camera: CameraModel | None = None,
+        *,
+        renderers: RendererCache | None = None,
+    ) -> None:
         self.scenario = scenario
-        self.scene = scene_of(scenario)
-        self._bottom_camera = bottom_camera or CameraModel.ardrone2_bottom()
-        self._renderers: dict[bool, Renderer] = {}
+        if renderers is None:
+            renderers = RendererCache(scene_of(scenario), bottom_camera)
+        self.renderers = renderers
+        self.scene = renderers.scene
         # A fresh encoder per connection: its first frame is an IDR with SPS and PPS.
         self._source = PaveVideoSource(
             WIDTH_PX, HEIGHT_PX, max(1, round(scenario.video_fps)), scenario.video_gop
         )
         self._rng = scenario.rng("camera")
-
-    def _renderer(self, bottom: bool) -> Renderer:
-        renderer = self._renderers.get(bottom)
-        if renderer is None:
-            camera = self._bottom_camera if bottom else ardrone2_front_camera()
-            renderer = Renderer(camera, self.scene)
-            self._renderers[bottom] = renderer
-        return renderer
 
     def render(
         self,
@@ -78,7 +81,7 @@ class VideoPipeline:
         velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
         yaw_rate_rad_s: float = 0.0,
     ) -> NDArray[np.uint8]:
-        return self._renderer(bottom).render(
+        return self.renderers.get(bottom).render(
             position_m,
             r_world_cam,
             effects=self.scenario.effects,
