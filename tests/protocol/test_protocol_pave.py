@@ -217,6 +217,40 @@ def test_corrupted_payload_size_loses_only_that_frame(pave64: bytes, bad_size: i
         assert framer.pending_bytes == 0
 
 
+@pytest.mark.parametrize("bad_size", [200_000, 3_000_000, MAX_PAYLOAD_SIZE])
+def test_plausible_but_wrong_payload_size_loses_only_that_frame(
+    pave64: bytes, bad_size: int
+) -> None:
+    # Below the sanity bound: without a look inside the claimed payload the framer would
+    # swallow the following frames (200 kB is seconds of 2.0 video) into one bad frame.
+    offsets = frame_offsets(pave64)
+    k = 4
+    corrupted = bytearray(pave64)
+    struct.pack_into("<I", corrupted, offsets[k] + PAYLOAD_SIZE_AT, bad_size)
+    good = PaveFramer().feed(pave64)
+    for chunks in (None, [1] * 20000, [1460] * 80, [7, 64, 3] * 4000):
+        framer = PaveFramer()
+        frames = feed_all(framer, bytes(corrupted), chunks)
+        assert frames == good[:k] + good[k + 1 :]
+        assert framer.resyncs == 1
+        assert framer.skipped_bytes == offsets[k + 1] - offsets[k]
+        assert framer.pending_bytes == 0
+
+
+def test_signature_bytes_inside_a_payload_do_not_cut_the_frame(pave68: bytes) -> None:
+    # "PaVE" in H.264 data, even followed by a copy of the frame's own header, is not a
+    # later frame: the frame stays whole.
+    good = PaveFramer().feed(pave68)
+    own_header = pave68[:68]
+    payload = b"xxPaVEyy" + own_header + good[1].payload
+    data = build_pave(
+        payload, frame_number=good[0].frame_number, timestamp_ms=1, frame_type=FrameType.P
+    )
+    for chunks in (None, [1] * len(data)):
+        frames = feed_all(PaveFramer(), data, chunks)
+        assert len(frames) == 1 and frames[0].payload == payload
+
+
 def test_too_small_payload_size_truncates_only_that_frame(pave64: bytes) -> None:
     offsets = frame_offsets(pave64)
     k = 5

@@ -68,6 +68,12 @@ CODEC_H264 = 4  # CODEC_MPEG4_AVC in parrot_video_encapsulation_codecs_t
 
 _FIXED = struct.Struct("<4sBBHIHHHHIIBBBBIIHBBBB2sI12s")
 assert _FIXED.size == MIN_HEADER_SIZE
+# Indices into the unpacked fixed header, for the checks that compare two headers.
+_F_HEADER_SIZE, _F_WIDTH, _F_HEIGHT, _F_FRAME_NUMBER = 3, 5, 6, 9
+_F_STREAM_ID, _F_SLICE_INDEX = 17, 19
+# The drone skips frame numbers when its encoder drops frames (the real pave.bin jumps by
+# 195), so "a later frame" allows a wide window.
+_MAX_FRAME_NUMBER_STEP = 10_000
 
 
 class FrameType(IntEnum):
@@ -149,6 +155,24 @@ def _check_header(fields: tuple[Any, ...]) -> str | None:
         # a false "PaVE" inside garbage much less likely to be taken for a frame.
         return f"frame_type {frame_type} unknown"
     return None
+
+
+def _is_later_header(current: tuple[Any, ...], candidate: tuple[Any, ...]) -> bool:
+    """Whether `candidate` is a valid header of a later frame (or slice) of the same stream.
+
+    Used to spot the next frame inside the claimed payload of `current`: that means
+    `current`'s payload_size is corrupt. Several fields must agree, so H.264 bytes that
+    happen to spell "PaVE" are not taken for a header.
+    """
+    if _check_header(candidate) is not None:
+        return False
+    for i in (_F_HEADER_SIZE, _F_WIDTH, _F_HEIGHT, _F_STREAM_ID):
+        if candidate[i] != current[i]:
+            return False
+    step = (candidate[_F_FRAME_NUMBER] - current[_F_FRAME_NUMBER]) % (1 << 32)
+    if step == 0:
+        return bool(candidate[_F_SLICE_INDEX] > current[_F_SLICE_INDEX])
+    return step <= _MAX_FRAME_NUMBER_STEP
 
 
 def _make_frame(fields: tuple[Any, ...], header_extra: bytes, payload: bytes) -> PaveFrame:
@@ -384,8 +408,12 @@ class PaveFramer:
     bytes fed, never on how they were chunked. Garbage, a stream joined mid-frame, or a
     corrupted header (bad sizes or frame type) makes the framer scan forward to the next
     b"PaVE" and go on; `resyncs` counts those losses of sync and `skipped_bytes` the bytes
-    thrown away. A truncated frame at the end of the stream simply waits: `pending_bytes`
-    tells how much is held. Memory is bounded by one header plus `max_payload_size`.
+    thrown away. A payload_size that is corrupt but below the bound is caught too: while a
+    payload arrives it is scanned for the header of a later frame of the same stream, and
+    finding one ends the bad frame there, so one corrupt field costs one frame instead of
+    stalling the video for megabytes. A truncated frame at the end of the stream simply
+    waits: `pending_bytes` tells how much is held. Memory is bounded by one header plus
+    `max_payload_size`.
     """
 
     __slots__ = (
@@ -393,6 +421,7 @@ class PaveFramer:
         "_fields",
         "_max_payload_size",
         "_need",
+        "_scan",
         "_synced",
         "frames",
         "resyncs",
@@ -404,6 +433,7 @@ class PaveFramer:
         self._buf = bytearray()
         self._fields: tuple[Any, ...] | None = None  # header being completed, validated
         self._need = 0  # header_size + payload_size of that header
+        self._scan = 0  # offset from that header where the embedded-header scan resumes
         self._synced = True  # False while scanning, so one loss of sync counts once
         self.frames = 0
         self.resyncs = 0
@@ -419,7 +449,35 @@ class PaveFramer:
         self._buf.clear()
         self._fields = None
         self._need = 0
+        self._scan = 0
         self._synced = True
+
+    def _embedded_header(self, pos: int, end: int) -> int:
+        """Offset in the buffer of a later frame's header inside the claimed payload of the
+        header at `pos`, or -1. Scans each byte once across calls; only headers lying wholly
+        inside the claimed frame count, so the answer depends on the bytes, not the chunking.
+        """
+        fields = self._fields
+        assert fields is not None
+        buf = self._buf
+        frame_end = pos + self._need
+        limit = min(end, frame_end)
+        start = pos + self._scan
+        while True:
+            q = buf.find(SIGNATURE, start, limit)
+            if q < 0:
+                # A signature may straddle `limit`: resume 3 bytes back next time.
+                self._scan = max(start, limit - 3) - pos
+                return -1
+            if q + MIN_HEADER_SIZE > frame_end:
+                self._scan = frame_end - pos  # no room for a header from here on
+                return -1
+            if q + MIN_HEADER_SIZE > end:
+                self._scan = q - pos  # decide when the candidate header has arrived
+                return -1
+            if _is_later_header(fields, _FIXED.unpack_from(buf, q)):
+                return q
+            start = q + 1
 
     def _skip(self, n: int) -> None:
         if self._synced:
@@ -464,6 +522,14 @@ class PaveFramer:
                         continue
                     self._fields = fields
                     self._need = fields[3] + payload_size
+                    self._scan = fields[3]
+                embedded = self._embedded_header(pos, end)
+                if embedded >= 0:
+                    # payload_size was corrupt: the next frame starts inside this one.
+                    self._skip(embedded - pos)
+                    pos = embedded
+                    self._fields = None
+                    continue
                 if end - pos < self._need:
                     break
                 header_size: int = fields[3]
