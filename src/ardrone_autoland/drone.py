@@ -437,8 +437,14 @@ class Drone:
         at.send(at_codec.Ftrim())
 
     def calibrate_magnetometer(self) -> None:
-        """Start the magnetometer calibration (only in flight; the drone spins once)."""
+        """Start the magnetometer calibration: only in flight (the drone spins once).
+
+        Raises `CommandRefusedError` unless navdata shows the drone flying: the firmware
+        ignores AT*CALIB on the ground, and a silent no-op would leave the compass as it was.
+        """
         at, _, _ = self._channels()
+        if not self.flying:
+            raise CommandRefusedError("calibrate_magnetometer() only in flight (navdata bit 0)")
         at.send(at_codec.Calib(device=0))
 
     async def use_camera(self, camera: Literal["bottom", "front"]) -> None:

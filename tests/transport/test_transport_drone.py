@@ -271,6 +271,10 @@ async def test_takeoff_land_and_one_shot_commands_on_the_wire() -> None:
         await asyncio.sleep(0.1)
         assert peer.of_type(at.Ref)[-1].command == at.LAND
         drone.flat_trim()
+        with pytest.raises(CommandRefusedError):
+            drone.calibrate_magnetometer()  # on the ground the firmware would ignore it
+        peer.state |= DroneState.FLYING
+        await wait_until(lambda: drone.flying)
         drone.calibrate_magnetometer()
         await asyncio.sleep(0.05)
         assert len(peer.of_type(at.Ftrim)) == 1
