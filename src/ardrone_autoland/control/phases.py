@@ -84,6 +84,7 @@ class ControllerConfig:
     # loop and its integral (which learns the wind) for the rest of the landing.
     adaptive_halt: bool = True
     max_slots: int = 8
+    approach_stall_s: float = 6.0  # APPROACH / SEARCH legs longer than this: wind mode
     wind_center_speed_m_s: float = 0.15  # hold-loop speed limit for centring in wind
     # The paper turns the motors off below the touchdown height (the AR.Drone is built to
     # drop 20 cm): the firmware's landing manoeuvre would drift for half a second in the

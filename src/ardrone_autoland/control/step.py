@@ -153,7 +153,12 @@ def _command(
         if phase is Phase.SEARCH:
             gaz, ap = _altitude(state, obs, config.search_altitude_m, config)
         state = replace(state, x_pid=xp, y_pid=yp, altitude_pid=ap)
-        return _move((ux, uy), obs, config, gaz, 0.0, state, integrate=False)
+        since = state.phase_since_s if state.phase_since_s is not None else now
+        if config.adaptive_halt and now - since > config.approach_stall_s:
+            # Far longer than a 1 m approach takes: a wind is holding the drone back.
+            state = replace(state, active_halt=True)
+        # The integral runs only in wind mode (see _move).
+        return _move((ux, uy), obs, config, gaz, 0.0, state)
     blind = phase is Phase.DESCEND and obs.estimate.position_m[2] < config.blind_altitude_m
     if not marker_seen(obs, config) and not blind:
         return HOVER_COMMAND, state  # briefly unseen: let the drone's own loop hold still
