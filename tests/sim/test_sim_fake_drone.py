@@ -114,6 +114,7 @@ def test_link_loss_hovers_then_lands_and_stays_landed() -> None:
     cs = CommandState(params=params)
     cs.receive([(1, at.TAKEOFF), (2, at.Pcmd(roll=0.5))], 0.0)
     assert cs.motion(1.9) == dataclasses.replace(cs.motion(1.9), roll=0.5, progressive=True)
+    assert not cs.link_lost(1.9)  # navdata bit 13 only once the 2 s have passed
     hover = cs.motion(params.link_loss_timeout_s + 0.1)
     assert hover.fly and not hover.progressive
     assert cs.link_lost(params.link_loss_timeout_s + 0.1)

@@ -291,12 +291,27 @@ def _lag(value: float, target: float, dt_s: float, tau_s: float) -> float:
     return target + (value - target) * math.exp(-dt_s / tau_s)
 
 
-def _ou(value: float, std: float, tau_s: float, dt_s: float, rng: np.random.Generator) -> float:
-    """Exact Ornstein-Uhlenbeck update with stationary std ``std``."""
+def ou_step(value: float, std: float, tau_s: float, dt_s: float, rng: np.random.Generator) -> float:
+    """Exact Ornstein-Uhlenbeck update with stationary std ``std`` (0 when ``std`` <= 0;
+    unchanged, and nothing drawn, when ``dt_s`` <= 0). Gusts, hover drift, sensor bias."""
     if std <= 0.0:
         return 0.0
+    if dt_s <= 0.0:
+        return value
     a = math.exp(-dt_s / tau_s)
     return value * a + std * math.sqrt(1.0 - a * a) * float(rng.standard_normal())
+
+
+def bounded_ou_step(
+    value: float,
+    std: float,
+    tau_s: float,
+    bound: float,
+    dt_s: float,
+    rng: np.random.Generator,
+) -> float:
+    """:func:`ou_step` clipped to ``[-bound, bound]``: a slow error that never runs away."""
+    return _clip(ou_step(value, std, tau_s, dt_s, rng), -bound, bound)
 
 
 def _set_state(state: SimState, ctrl_state: CtrlState, now_s: float) -> SimState:
@@ -383,34 +398,20 @@ def _integrate(
     g = GRAVITY_M_S2
 
     # Wind: constant plus OU gusts.
-    gx = _ou(state.gust_m_s[0], params.gust_std_m_s, params.gust_time_constant_s, dt_s, rng)
-    gy = _ou(state.gust_m_s[1], params.gust_std_m_s, params.gust_time_constant_s, dt_s, rng)
+    gust = (params.gust_std_m_s, params.gust_time_constant_s)
+    gx = ou_step(state.gust_m_s[0], *gust, dt_s, rng)
+    gy = ou_step(state.gust_m_s[1], *gust, dt_s, rng)
     wind_x = params.wind_m_s[0] + gx
     wind_y = params.wind_m_s[1] + gy
 
     # Hover-hold drift: a bounded OU random walk of the velocity the hold believes is 0.
-    dx = _clip(
-        _ou(
-            state.hover_drift_m_s[0],
-            params.hover_drift_std_m_s,
-            params.hover_drift_time_constant_s,
-            dt_s,
-            rng,
-        ),
-        -params.hover_drift_max_m_s,
+    drift = (
+        params.hover_drift_std_m_s,
+        params.hover_drift_time_constant_s,
         params.hover_drift_max_m_s,
     )
-    dy = _clip(
-        _ou(
-            state.hover_drift_m_s[1],
-            params.hover_drift_std_m_s,
-            params.hover_drift_time_constant_s,
-            dt_s,
-            rng,
-        ),
-        -params.hover_drift_max_m_s,
-        params.hover_drift_max_m_s,
-    )
+    dx = bounded_ou_step(state.hover_drift_m_s[0], *drift, dt_s, rng)
+    dy = bounded_ou_step(state.hover_drift_m_s[1], *drift, dt_s, rng)
 
     theta, phi, yaw, yaw_rate = state.theta_rad, state.phi_rad, state.yaw_rad, state.yaw_rate_rad_s
     battery = state.battery_pct

@@ -20,7 +20,7 @@ import numpy as np
 import structlog
 
 from ardrone_autoland.geometry import wrap_angle
-from ardrone_autoland.sim.dynamics import CtrlState, SimState
+from ardrone_autoland.sim.dynamics import CtrlState, SimState, bounded_ou_step
 
 log = structlog.get_logger(__name__)
 
@@ -93,13 +93,6 @@ class SensorReading:
     emergency: bool
 
 
-def _ou(value: float, std: float, tau_s: float, dt_s: float, rng: np.random.Generator) -> float:
-    if std <= 0.0 or dt_s <= 0.0:
-        return value if std > 0.0 else 0.0
-    a = math.exp(-dt_s / tau_s)
-    return value * a + std * math.sqrt(1.0 - a * a) * float(rng.standard_normal())
-
-
 def sonar_altitude(
     true_altitude_m: float, flying: bool, params: SensorParams, noise_m: float
 ) -> float:
@@ -129,32 +122,9 @@ def measure(
         if sensor_state.last_time_s is None
         else max(0.0, state.time_s - sensor_state.last_time_s)
     )
-    bf = min(
-        max(
-            _ou(
-                sensor_state.flow_bias_m_s[0],
-                params.flow_bias_std_m_s,
-                params.flow_bias_time_constant_s,
-                dt_s,
-                rng,
-            ),
-            -params.flow_bias_max_m_s,
-        ),
-        params.flow_bias_max_m_s,
-    )
-    br = min(
-        max(
-            _ou(
-                sensor_state.flow_bias_m_s[1],
-                params.flow_bias_std_m_s,
-                params.flow_bias_time_constant_s,
-                dt_s,
-                rng,
-            ),
-            -params.flow_bias_max_m_s,
-        ),
-        params.flow_bias_max_m_s,
-    )
+    bias = (params.flow_bias_std_m_s, params.flow_bias_time_constant_s, params.flow_bias_max_m_s)
+    bf = bounded_ou_step(sensor_state.flow_bias_m_s[0], *bias, dt_s, rng)
+    br = bounded_ou_step(sensor_state.flow_bias_m_s[1], *bias, dt_s, rng)
     psi_drift = sensor_state.psi_drift_rad + params.psi_drift_rad_s * dt_s
     noise = rng.standard_normal(6)
 
