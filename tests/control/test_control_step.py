@@ -150,3 +150,19 @@ def test_wind_mode_after_slots_make_no_headway() -> None:
     for i in range(2000):
         _, state = step(state, _centre_obs(i * 0.03, 0.2), no_wind)
     assert not state.active_halt
+
+
+def test_stalled_approach_switches_to_wind_mode() -> None:
+    cfg = ControllerConfig()
+    state = ControllerState()
+    t = 0.0
+    est = Estimate(0.0, (0.5, 0.0, 1.2), (0.0, 0.0, 0.0), 0.0, (0.1, 0.1, 0.1), None)
+    while t < cfg.approach_stall_s - 0.1:
+        t += 0.03
+        _, state = step(state, Observation(t, est, t), cfg)
+    assert state.phase is Phase.APPROACH and not state.active_halt
+    assert state.velocity_integral == (0.0, 0.0)  # no integral in still air
+    for _ in range(20):
+        t += 0.03
+        _, state = step(state, Observation(t, est, t), cfg)
+    assert state.active_halt and state.velocity_integral[0] < 0.0  # pushes towards -x
