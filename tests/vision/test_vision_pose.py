@@ -229,7 +229,7 @@ def test_bgr_and_gray_give_the_same_pose(scene: SyntheticCamera) -> None:
     det = MarkerDetector(CAM)
     [a] = det.detect(img)
     det.reset()
-    [b] = det.detect(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+    [b] = det.detect(np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), np.uint8))
     np.testing.assert_allclose(a.camera_position_m, b.camera_position_m, atol=1e-9)
 
 

@@ -102,3 +102,15 @@ def test_unknown_id_or_dictionary() -> None:
         marker_sheet(5000, 0.13)
     with pytest.raises(ValueError, match="unknown ArUco dictionary"):
         marker_sheet(1, 0.13, "9X9_50")
+
+
+def test_svg_caption_fits_a_small_sheet() -> None:
+    small = sheet_svg(marker_sheet(3, 0.05, "4X4_50"))
+    m = re.search(r'<svg [^>]*width="([\d.]+)mm"', small)
+    x = re.search(r'<text x="([\d.]+)"', small)
+    assert m is not None and x is not None
+    room = float(m.group(1)) - 2 * float(x.group(1))  # the quiet zone on each side
+    fit = re.search(r'textLength="([\d.]+)" lengthAdjust="spacingAndGlyphs"', small)
+    assert fit is not None and float(fit.group(1)) == pytest.approx(room, abs=1e-3)
+    # A large sheet's caption has room: left as it is.
+    assert "textLength" not in sheet_svg(marker_sheet(7, 0.3))

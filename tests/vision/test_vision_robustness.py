@@ -105,8 +105,8 @@ def test_non_projective_image_is_flagged_or_dropped(scene: SyntheticCamera, shea
     [clean] = det.detect(img)
     assert clean.reliable
     _cx, cy = clean.corners_px.mean(axis=0)
-    m = np.float32([[1.0, shear, -shear * cy], [0.0, 1.0, 0.0]])
-    warped = cv2.warpAffine(img, m, (640, 360), flags=cv2.INTER_LINEAR)
+    m = np.array([[1.0, shear, -shear * cy], [0.0, 1.0, 0.0]], dtype=np.float32)
+    warped = np.asarray(cv2.warpAffine(img, m, (640, 360), flags=cv2.INTER_LINEAR), np.uint8)
     found = det.detect(warped) + det.detect(warped, attitude_rad=(0.0, 0.0))
     for obs in found:
         assert not obs.reliable
@@ -128,3 +128,70 @@ def test_large_reprojection_error_is_flagged() -> None:
     assert obs is not None and not obs.reliable and obs.quality < 0.1
     pose_bad = CameraPose(pose.r_world_cam, pose.position_m, 80.0)
     assert det._observation(7, corners, pose_bad, CAM, (360, 640), None, (7,)) is None
+
+
+class _FakeAruco:
+    """Stands in for cv2.aruco.ArucoDetector and returns what a given OpenCV returns."""
+
+    def __init__(self, result: tuple[object, object, object]) -> None:
+        self.result = result
+        self.calls = 0
+
+    def detectMarkers(self, gray: np.ndarray) -> tuple[object, object, object]:
+        assert gray.ndim == 2 and gray.dtype == np.uint8
+        self.calls += 1
+        return self.result
+
+
+@pytest.mark.parametrize(
+    "nothing",
+    [
+        ((), None, ()),  # OpenCV 4.x
+        ((), np.zeros((0,), np.int32), ()),  # OpenCV 5.x
+        ((), np.zeros((0, 1), np.int32), ()),
+    ],
+    ids=["none", "empty-5x", "empty-2d"],
+)
+def test_no_marker_in_either_opencv_convention(
+    scene: SyntheticCamera, nothing: tuple[object, object, object]
+) -> None:
+    # Every detect path (single marker, pad, attitude given, EPnP) on "nothing found".
+    from ardrone_autoland.vision import LandingPad
+
+    img = scene.render_at((0.0, 0.0, 0.78))
+    for det in (
+        MarkerDetector(CAM),
+        MarkerDetector(CAM, pad=LandingPad.default()),
+        MarkerDetector(CAM, method="epnp"),
+    ):
+        fake = _FakeAruco(nothing)
+        det._aruco = fake  # type: ignore[assignment]
+        assert det.detect_corners(img) == []
+        assert det.detect(img) == []
+        assert det.detect(img, attitude_rad=(0.0, 0.0)) == []
+        assert fake.calls == 3
+
+
+def test_the_real_detector_returns_what_the_wrapper_expects(scene: SyntheticCamera) -> None:
+    # The installed OpenCV, on an empty image and on a marker: ids None/empty vs (N, 1).
+    from ardrone_autoland.vision.imageops import detected_ids
+
+    det = MarkerDetector(CAM)
+    _c, ids, _r = det._aruco.detectMarkers(np.full((360, 640), 128, np.uint8))
+    assert detected_ids(ids).size == 0
+    gray = cv2.cvtColor(scene.render_at((0.0, 0.0, 0.78)), cv2.COLOR_BGR2GRAY)
+    corners, ids, _r = det._aruco.detectMarkers(gray)
+    assert detected_ids(ids).tolist() == [7] and len(corners) == 1
+
+
+def test_bgra_and_single_channel_input(scene: SyntheticCamera) -> None:
+    img = scene.render_at((0.02, 0.01, 0.8), 0.3)
+    det = MarkerDetector(CAM)
+    [ref] = det.detect(img, attitude_rad=(0.0, 0.0))
+    bgra = cv2.cvtColor(img, cv2.COLOR_BGR2BGRA)
+    one = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)[:, :, None]
+    for variant in (bgra, one):
+        [obs] = det.detect(np.asarray(variant, np.uint8), attitude_rad=(0.0, 0.0))
+        assert _err(obs.camera_position_m, ref.camera_position_m) < 1e-3
+    with pytest.raises(ValueError, match="gray, BGR or BGRA"):
+        det.detect(np.zeros((360, 640, 2), np.uint8))

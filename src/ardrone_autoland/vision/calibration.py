@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from ardrone_autoland.errors import CalibrationError
 from ardrone_autoland.vision.camera import CameraModel
+from ardrone_autoland.vision.imageops import polygon_area_px, to_gray
 
 log = structlog.get_logger(__name__)
 
@@ -33,12 +34,6 @@ OUTLIER_FACTOR = 3.0
 OUTLIER_MIN_PX = 0.5
 
 
-def _gray(image: Image) -> Image:
-    if image.ndim == 2:
-        return image
-    return np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
-
-
 def find_chessboard(
     image: Image, board: tuple[int, int] = (9, 6), *, window_px: int = 5, fast: bool = False
 ) -> FloatArray | None:
@@ -47,12 +42,13 @@ def find_chessboard(
     ``window_px`` is cornerSubPix's half-window (OpenCV's sample uses 11); it must stay
     below half the smallest square or the window reaches the neighbouring corners.
     """
-    gray = _gray(image)
+    gray = to_gray(image)
     flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     if fast:
         flags |= cv2.CALIB_CB_FAST_CHECK
     ok, corners = cv2.findChessboardCorners(gray, board, flags=flags)
-    if not ok or corners is None:
+    # OpenCV 4.x gives None when the board is not found, 5.x an empty array.
+    if not ok or corners is None or np.asarray(corners).size != 2 * board[0] * board[1]:
         return None
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 30, 1e-4)
     refined = cv2.cornerSubPix(gray, corners, (window_px, window_px), (-1, -1), criteria)
@@ -80,7 +76,7 @@ def sharpness(image: Image, corners: FloatArray | None = None) -> float:
     Contrast-normalised so that the same threshold works in dim and bright scenes; a
     defocused or motion-blurred board scores far lower than a sharp one.
     """
-    gray = _gray(image)
+    gray = to_gray(image)
     if corners is not None:
         x0, y0 = np.floor(corners.min(axis=0)).astype(int)
         x1, y1 = np.ceil(corners.max(axis=0)).astype(int)
@@ -233,7 +229,11 @@ def calibrate_chessboard(
                 _outlier_reason(v, window_px, median_sharp),
             )
         views.append(v)
-    sd = np.asarray(std_int, dtype=np.float64).ravel()
+    sd = np.asarray(std_int, dtype=np.float64).ravel().copy()
+    if fix_aspect_ratio:
+        # With CALIB_FIX_ASPECT_RATIO fx is fy times the fixed ratio, so OpenCV reports no
+        # deviation for fx; it has the same relative uncertainty as fy, not none.
+        sd[0] = sd[1] * float(k[0, 0]) / float(k[1, 1])
     std = IntrinsicsStd(
         float(sd[0]),
         float(sd[1]),
@@ -323,9 +323,7 @@ def _view_descriptor(
     w, h = size
     quad = np.array([c[0, 0], c[0, -1], c[-1, -1], c[-1, 0]])
     centre = quad.mean(axis=0) / np.array([w, h])
-    x, y = quad[:, 0], quad[:, 1]
-    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-    scale = math.sqrt(area) / math.hypot(w, h)
+    scale = math.sqrt(polygon_area_px(quad)) / math.hypot(w, h)
     top = float(np.linalg.norm(quad[1] - quad[0]))
     bottom = float(np.linalg.norm(quad[2] - quad[3]))
     left = float(np.linalg.norm(quad[3] - quad[0]))

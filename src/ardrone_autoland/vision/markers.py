@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from ardrone_autoland.vision.camera import CameraModel
 from ardrone_autoland.vision.corners import refine_corners_from_edges
+from ardrone_autoland.vision.imageops import detected_ids, polygon_size_px, to_gray
 from ardrone_autoland.vision.pose import (
     CameraPose,
     choose_pose,
@@ -178,13 +179,6 @@ class MarkerObservation:
         return self.camera_position_m[2]
 
 
-def _polygon_size_px(corners: FloatArray) -> float:
-    """Side of the square with the same area as the quadrilateral."""
-    x, y = corners[:, 0], corners[:, 1]
-    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-    return math.sqrt(area)
-
-
 class MarkerDetector:
     """Detect markers and compute the camera pose over them.
 
@@ -266,21 +260,18 @@ class MarkerDetector:
         :mod:`ardrone_autoland.vision.corners`); where that cannot run (an edge at the
         image border, low contrast) the cornerSubPix corners are kept.
         """
-        gray = (
-            image
-            if image.ndim == 2
-            else np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
-        )
-        corners, ids, _rejected = self._aruco.detectMarkers(gray)
-        if ids is None:
+        gray = to_gray(image)
+        corners, raw_ids, _rejected = self._aruco.detectMarkers(gray)
+        ids = detected_ids(raw_ids)
+        if ids.size == 0 or corners is None or len(corners) != ids.size:
             return []
         cam = camera if camera is not None else self._camera_for(image)
         # One quad per id: the largest (a code's inner black quad can decode as well).
         best: dict[int, FloatArray] = {}
-        for raw_id, c in zip(np.asarray(ids).ravel(), corners, strict=True):
+        for raw_id, c in zip(ids, corners, strict=True):
             quad = np.asarray(c, dtype=np.float64).reshape(4, 2)
             key = int(raw_id)
-            if key not in best or _polygon_size_px(quad) > _polygon_size_px(best[key]):
+            if key not in best or polygon_size_px(quad) > polygon_size_px(best[key]):
                 best[key] = quad
         out: list[tuple[int, FloatArray]] = []
         for key, quad in best.items():
@@ -363,7 +354,7 @@ class MarkerDetector:
         if not math.isfinite(err) or err > self.reject_reprojection_error_px:
             log.debug("marker_pose_rejected", marker_id=marker_id, reprojection_error_px=err)
             return None
-        size = _polygon_size_px(corners) if size_px is None else size_px
+        size = polygon_size_px(corners) if size_px is None else size_px
         yaw, roll, pitch = pose.angles_rad
         if attitude_rad is not None:
             roll, pitch = attitude_rad  # exactly what was imposed, not the round trip
@@ -425,7 +416,7 @@ class MarkerDetector:
             objs.append(obj)
             imgs.append(corners)
             ids.append(marker_id)
-            size = _polygon_size_px(corners)
+            size = polygon_size_px(corners)
             if best is None or size > best[0]:
                 chosen = choose_pose(
                     cands,
@@ -439,7 +430,7 @@ class MarkerDetector:
         # Far away, the small markers' corners are a few pixels apart and only add noise
         # (measured: 1 m over the default pad, 0.5 mm worse with them): use markers of at
         # least 1.5 x min_size_px, or the largest one if none is that big.
-        sizes = [_polygon_size_px(c) for c in imgs]
+        sizes = [polygon_size_px(c) for c in imgs]
         big_enough = 1.5 * self.min_size_px
         keep = [i for i, sz in enumerate(sizes) if sz >= big_enough or sz == max(sizes)]
         objs = [objs[i] for i in keep]
@@ -463,7 +454,7 @@ class MarkerDetector:
         err = reprojection_error_px(obj_all, img_all, camera, pose.r_world_cam, pose.position_m)
         pose = CameraPose(pose.r_world_cam, pose.position_m, err)
         # Size: the largest marker seen, since that limits the corner precision.
-        size_px = max(_polygon_size_px(c) for c in imgs)
+        size_px = max(polygon_size_px(c) for c in imgs)
         return self._observation(
             main.marker_id, main_px, pose, camera, shape, attitude_rad, tuple(ids), size_px
         )

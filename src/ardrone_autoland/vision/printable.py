@@ -127,11 +127,19 @@ def sheet_svg(sheet: Sheet) -> str:
         f'<rect x="{x:.4f}" y="{y:.4f}" width="{rw:.4f}" height="{rh:.4f}" fill="#000000"/>'
         for x, y, rw, rh in sheet.rects_mm
     ]
-    parts += [
-        f'<text x="{x:.3f}" y="{y:.3f}" font-family="sans-serif" font-size="{f:.3f}" '
-        f'fill="#000000">{html.escape(t)}</text>'
-        for x, y, f, t in sheet.captions
-    ]
+    for x, y, f, t in sheet.captions:
+        # A small marker's sheet is narrower than its caption: squeeze the text to the
+        # sheet (an average sans-serif glyph is ~0.55 em wide) rather than let it be cut.
+        room = w - 2 * x
+        fit = (
+            f' textLength="{room:.3f}" lengthAdjust="spacingAndGlyphs"'
+            if 0.55 * f * len(t) > room > 0
+            else ""
+        )
+        parts.append(
+            f'<text x="{x:.3f}" y="{y:.3f}" font-family="sans-serif" font-size="{f:.3f}"'
+            f'{fit} fill="#000000">{html.escape(t)}</text>'
+        )
     parts.append("</svg>")
     return "\n".join(parts) + "\n"
 
