@@ -7,7 +7,8 @@ shows). Measured:
 * dynamics ``step`` calls per second (dt 5 ms, flying a progressive command) and sensor
   ``measure`` calls per second;
 * bottom-camera render frames per second at 0.3 m (the marker fills the view: the
-  worst case, everything supersampled), 1 m and 2 m, with the default effects;
+  worst case, everything supersampled), 1 m and 2 m, with the default effects; the same
+  with the 17-marker landing pad (``Scenario(landing_pad=True)``);
 * H.264 + PaVE encode frames per second, and render + encode together;
 * how many times faster than real time a socketless loop runs: dynamics + sensors at
   200 Hz with render + encode at 30 fps (what the virtual-time landing harness does),
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import logging
 import os
 import platform
 import statistics
@@ -27,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import structlog
 
 from ardrone_autoland.sim.dynamics import (
     ActuatorCommand,
@@ -41,6 +44,7 @@ from ardrone_autoland.sim.render import (
     Scene,
     bottom_camera_rotation_world,
 )
+from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorParams, SensorState, measure
 from ardrone_autoland.vision.camera import CameraModel
 
@@ -178,6 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=10.0, help="virtual seconds per loop run")
     args = ap.parse_args(argv)
     repeats = args.repeats
+    # structlog's default prints every debug event to stdout: the flight model's state
+    # changes would flood the table and be timed with it.
+    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
 
     camera = CameraModel.ardrone2_bottom()
     t0 = time.perf_counter()
@@ -192,6 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     for h in (0.3, 1.0, 2.0):
         v, s = median_rate(functools.partial(bench_render, renderer, h, 90), repeats)
         rows.append(Row(f"render bottom cam at {h} m (+effects)", "frames/s", v, s))
+    pad_renderer = Renderer(camera, Scenario(landing_pad=True).scene())
+    for h in (0.3, 1.0):
+        v, s = median_rate(functools.partial(bench_render, pad_renderer, h, 90), repeats)
+        rows.append(Row(f"render landing pad (17 markers) at {h} m", "frames/s", v, s))
     images = [
         renderer.render(
             c, r, effects=DEFAULT_EFFECTS, velocity_m_s=vel, rng=np.random.default_rng(0)
