@@ -18,6 +18,7 @@ back in file order repeats the computation exactly.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import enum
@@ -255,7 +256,9 @@ class _VideoWriter:
         return True
 
     def close(self) -> None:
-        self._queue.put(None)
+        # The worker may have died (a broken file) and left the queue full: never block.
+        with contextlib.suppress(queue.Full):
+            self._queue.put(None, timeout=2.0)
         self._thread.join(timeout=10.0)
 
     def _run(self) -> None:

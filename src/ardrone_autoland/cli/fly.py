@@ -11,6 +11,7 @@ import asyncio
 import contextlib
 import dataclasses
 import math
+import os
 import signal
 import sys
 import traceback
@@ -32,6 +33,9 @@ EXIT_CONFIG = 2
 EXIT_LINK_LOST = 3
 EXIT_EMERGENCY = 4
 EXIT_INTERRUPTED = 130
+
+# Closing the client normally takes milliseconds (plus the land burst when airborne).
+DRONE_CLOSE_TIMEOUT_S = 5.0
 
 # Scenario knobs that `fly` sets from its own options, so the simulated marker is the one
 # the detector looks for (and click does not see the same option twice).
@@ -196,9 +200,12 @@ class _Interrupts:
 
     def __call__(self) -> None:
         self.count += 1
-        if self.landing_task is None:
-            # Still connecting: nothing is flying yet, just stop.
-            click.echo("\nCtrl-C: stopping", err=True)
+        if self.landing_task is None or self.landing_task.done():
+            # Connecting, or the landing is over and we are shutting down: just stop.
+            # A third signal leaves at once, whatever is stuck.
+            if self.count >= 3:
+                os._exit(EXIT_INTERRUPTED)
+            click.echo("\nstopping", err=True)
             if self.main_task is not None:
                 self.main_task.cancel()
             return
@@ -268,16 +275,16 @@ async def _fly(
                 }
             )
             stack.callback(recorder.close)
+        client = Drone(
+            host,
+            at_port=ports["at_port"],
+            navdata_port=ports["navdata_port"],
+            video_port=ports["video_port"],
+            navdata_timeout_s=config.mission.navdata_timeout_s,
+        )
         try:
-            drone = await stack.enter_async_context(
-                Drone(
-                    host,
-                    at_port=ports["at_port"],
-                    navdata_port=ports["navdata_port"],
-                    video_port=ports["video_port"],
-                    navdata_timeout_s=config.mission.navdata_timeout_s,
-                )
-            )
+            drone = await client.__aenter__()
+            stack.push_async_exit(_bounded_exit(client, DRONE_CLOSE_TIMEOUT_S))
         except (ArdroneError, OSError) as exc:
             _echo_result(
                 f"error: cannot reach the drone at {host}: {exc}. Is this computer on the "
@@ -365,9 +372,32 @@ async def _fly(
             )
             code = EXIT_LANDED if on_marker else EXIT_NOT_ON_MARKER
         if recorder is not None:
-            recorder.write_summary({**summary, "exit_code": code})
-            click.echo(f"recording: {record_dir}", err=True)
+            try:
+                recorder.write_summary({**summary, "exit_code": code})
+                click.echo(f"recording: {record_dir}", err=True)
+            except OSError as exc:  # a full disk must not hide how the flight ended
+                log.warning("summary_not_written", error=str(exc))
         return code
+
+
+def _bounded_exit(client: Any, timeout_s: float) -> Any:
+    """``client.__aexit__`` that gives up after ``timeout_s``.
+
+    The Drone lands (if airborne) and closes its channels on exit. A channel task that
+    swallowed its cancellation (Python 3.11's ``wait_for`` can, when the awaited call
+    completes at the same moment) would otherwise keep the process alive forever after
+    the drone is already down; asyncio.run cancels what is left.
+    """
+
+    async def exit_(*exc_info: Any) -> bool:
+        try:
+            async with asyncio.timeout(timeout_s):
+                return bool(await client.__aexit__(*exc_info))
+        except TimeoutError:
+            log.warning("drone_close_timeout", timeout_s=timeout_s)
+            return False
+
+    return exit_
 
 
 async def _land_interruptible(
