@@ -130,3 +130,20 @@ def test_fly_sim_lands_and_leaves_a_recording_replay_and_plot_accept(tmp_path: P
     plot = _autoland("plot", str(record), "-o", str(png), cwd=tmp_path)
     assert plot.returncode == 0, plot.stdout + plot.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_with_sim_the_known_video_latency_is_used_unless_the_config_sets_it(
+    tmp_path: Path,
+) -> None:
+    result = CliRunner().invoke(
+        main, ["fly", "--sim", "--video-latency-s", "0.2", "--print-config"]
+    )
+    assert result.exit_code == 0, result.output
+    assert tomllib.loads(result.output)["mission"]["video_latency_s"] == pytest.approx(0.206)
+    path = tmp_path / "landing.toml"
+    path.write_text("[mission]\nvideo_latency_s = 0.05\n", encoding="utf-8")
+    result = CliRunner().invoke(main, ["fly", "--sim", "--config", str(path), "--print-config"])
+    assert tomllib.loads(result.output)["mission"]["video_latency_s"] == 0.05
+    # Without --sim the default stays (a guess for a real drone over Wi-Fi).
+    result = CliRunner().invoke(main, ["fly", "--print-config"])
+    assert tomllib.loads(result.output)["mission"]["video_latency_s"] == 0.1

@@ -14,6 +14,7 @@ import math
 import os
 import signal
 import sys
+import tomllib
 import traceback
 from pathlib import Path
 from typing import Any
@@ -122,14 +123,15 @@ def command(
     except ConfigError as exc:
         click.echo(f"config error: {exc}", err=True)
         sys.exit(EXIT_CONFIG)
+    if sim:
+        scenario = _scenario_for(scenario, config)
+        config = _sim_video_latency(config, config_path, scenario)
     if print_config:
         click.echo(dump_config(config), nl=False)
         return
     status_line = sys.stderr.isatty() and not log_json
     # On a terminal the status line replaces the info logs; warnings still show.
     configure_logging(json_lines=not status_line, level=30 if status_line else 20)
-    if sim:
-        scenario = _scenario_for(scenario, config)
     recording = None
     if not no_record:
         from ardrone_autoland.recorder import default_flight_dir
@@ -187,6 +189,26 @@ def _scenario_for(scenario: Any, config: LandingConfig) -> Any:
     if marker.marker_id >= 0:
         changes["marker_id"] = marker.marker_id
     return dataclasses.replace(scenario, **changes)
+
+
+# Capture-to-receive delay of the fake drone's video over loopback without injected latency
+# (render and encode in a worker thread, then TCP): measured about 6 ms.
+SIM_BASE_VIDEO_LATENCY_S = 0.006
+
+
+def _sim_video_latency(config: LandingConfig, config_path: Path | None, scenario: Any) -> Any:
+    """With --sim the video latency is known: use it unless the config file sets one.
+
+    The default ``[mission] video_latency_s`` is a guess for a real drone over Wi-Fi;
+    fusing simulated fixes 0.1 s too early would be a self-inflicted error.
+    """
+    if config_path is not None:
+        with contextlib.suppress(OSError, ValueError):
+            data = tomllib.loads(config_path.read_text(encoding="utf-8"))
+            if "video_latency_s" in data.get("mission", {}):
+                return config
+    latency = SIM_BASE_VIDEO_LATENCY_S + float(scenario.video_latency_s)
+    return config_from_dict({"mission": {"video_latency_s": latency}}, base=config)
 
 
 class _Interrupts:
