@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from ardrone_autoland.vision import save_camera
 from ardrone_autoland.vision.calibration import calibrate_chessboard
@@ -30,12 +31,12 @@ def main() -> int:
     paths = args.images or sorted(DEFAULT_IMAGES.glob("*.jpg"))
     if not paths:
         parser.error("no images given and no sample photos found")
-    images = []
+    images: list[tuple[str, np.ndarray]] = []
     for path in paths:
         image = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         if image is None:
             parser.error(f"{path}: not an image")
-        images.append((path.name, image))
+        images.append((path.name, np.asarray(image, dtype=np.uint8)))
     result = calibrate_chessboard(images, board=(9, 6), square_m=0.025)
     cam = result.camera
     print(f"{len(result.views)} views, RMS reprojection error {result.rms_px:.3f} px")

@@ -14,6 +14,7 @@ import logging
 import structlog
 
 from ardrone_autoland.drone import Drone
+from ardrone_autoland.protocol.navdata import CtrlState
 from ardrone_autoland.sim.fake_drone import FakeDrone
 from ardrone_autoland.sim.scenario import Scenario
 
@@ -30,7 +31,7 @@ async def read_navdata(drone: Drone, count: int) -> None:
             if demo is None:  # bootstrap packets carry no demo option
                 continue
             print(
-                f"navdata t={sample.received_s:.3f} state={demo.ctrl_state.name:<9} "
+                f"navdata t={sample.received_s:.3f} state={CtrlState(demo.ctrl_state).name:<9} "
                 f"altitude={demo.altitude_m:.2f} m battery={demo.battery_pct} % "
                 f"vx={demo.vx_m_s:+.2f} vy={demo.vy_m_s:+.2f} m/s"
             )
