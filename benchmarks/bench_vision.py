@@ -37,7 +37,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ardrone_autoland.geometry import camera_rotation_world, wrap_angle
-from ardrone_autoland.vision import CameraModel, MarkerDetector
+from ardrone_autoland.vision import CameraModel, LandingPad, MarkerDetector, PadMarker
+from ardrone_autoland.vision.markers import marker_bits
 from ardrone_autoland.vision.pose import (
     CameraPose,
     choose_pose,
@@ -316,33 +317,122 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
     det = MarkerDetector(CAM)
     subpix = MarkerDetector(CAM, corner_refinement="subpix")
 
-    def run(fn: Callable[[int], object]) -> float:
-        per = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            for i in range(frames):
-                fn(i)
-            per.append((time.perf_counter() - start) / frames)
-        return statistics.median(per)
+    def once(fn: Callable[[int], object]) -> float:
+        start = time.perf_counter()
+        for i in range(frames):
+            fn(i)
+        return (time.perf_counter() - start) / frames
 
-    rows = [
-        ("plain ArucoDetector.detectMarkers (gray)", run(lambda i: plain.detectMarkers(grays[i]))),
-        ("MarkerDetector.detect, cornerSubPix only", run(lambda i: subpix.detect(images[i]))),
-        ("MarkerDetector.detect (BGR in)", run(lambda i: det.detect(images[i]))),
+    pipelines: list[tuple[str, Callable[[int], object]]] = [
+        ("plain ArucoDetector.detectMarkers (gray)", lambda i: plain.detectMarkers(grays[i])),
+        ("MarkerDetector.detect, cornerSubPix only", lambda i: subpix.detect(images[i])),
+        ("MarkerDetector.detect (BGR in)", lambda i: det.detect(images[i])),
         (
             "MarkerDetector.detect, attitude given",
-            run(lambda i: det.detect(images[i], attitude_rad=(0.0, 0.0))),
+            lambda i: det.detect(images[i], attitude_rad=(0.0, 0.0)),
         ),
     ]
+    for _name, fn in pipelines:  # warm-up: first-call allocations, caches
+        once(fn)
+    # Interleaved: each repeat times every pipeline back to back, so a burst of load from
+    # another process hits the baseline and the detector alike; the ratio to the baseline
+    # of the same repeat is then far steadier than either time.
+    times: dict[str, list[float]] = {name: [] for name, _ in pipelines}
+    ratios: dict[str, list[float]] = {name: [] for name, _ in pipelines}
+    for _ in range(repeats):
+        this = {name: once(fn) for name, fn in pipelines}
+        base = this[pipelines[0][0]]
+        for name, t in this.items():
+            times[name].append(t)
+            ratios[name].append(t / base)
     print(
-        f"\ntime per 640x360 frame, one OpenCV thread, median of {repeats} runs x {frames} "
-        f"frames (shared machine: noisy)"
+        f"\ntime per 640x360 frame, one OpenCV thread, median of {repeats} interleaved runs x "
+        f"{frames} frames (shared machine: noisy); ratio = median over runs of the time / the "
+        "same run's plain detectMarkers"
     )
-    print(f"| {'pipeline':<44} | ms/frame | frames/s |")
-    print(f"|{'-' * 46}|---------:|---------:|")
-    for name, t in rows:
-        print(f"| {name:<44} | {1000 * t:8.3f} | {1 / t:8.0f} |")
+    print(f"| {'pipeline':<44} | ms/frame | min ms | frames/s | x baseline |")
+    print(f"|{'-' * 46}|---------:|-------:|---------:|-----------:|")
+    for name, _fn in pipelines:
+        t = statistics.median(times[name])
+        print(
+            f"| {name:<44} | {1000 * t:8.3f} | {1000 * min(times[name]):6.3f} | "
+            f"{1 / t:8.0f} | {statistics.median(ratios[name]):10.2f} |"
+        )
     print("paper: 24 frames/s")
+
+
+# ------------------------------------------------------------------- pad coverage
+
+
+def nested_pad(base: LandingPad, marker_id: int, fraction: float) -> LandingPad | None:
+    """``base`` plus a marker nested in the largest square of white code cells of its main
+    marker (the ArUco/AprilTag "fractal" idea), ``fraction`` of a cell wide per cell of
+    that square over two; ``None`` when the main marker's code has no 2x2 white square."""
+    main = base.main
+    bits = marker_bits("ARUCO_ORIGINAL", main.marker_id)
+    cells = bits.shape[0]
+    best: tuple[int, int, int] | None = None  # (k, row, col)
+    for k in range(cells - 2, 1, -1):
+        for r in range(1, cells - k):
+            for c in range(1, cells - k):
+                if bits[r : r + k, c : c + k].all():
+                    best = (k, r, c)
+                    break
+            if best:
+                break
+        if best:
+            break
+    if best is None:
+        return None
+    k, r, c = best
+    cell_m = main.size_m / cells
+    x = main.center_xy_m[0] - main.size_m / 2 + (c + k / 2) * cell_m
+    y = main.center_xy_m[1] + main.size_m / 2 - (r + k / 2) * cell_m
+    return LandingPad((*base.markers, PadMarker(marker_id, fraction * k / 2 * cell_m, (x, y))))
+
+
+def pad_coverage(seed: int) -> None:
+    """Share of views with a pad pose, and with the main marker decoded, by height.
+
+    Own renderer (pads are laid out there), blur 0.6 px, noise 2, libx264; the camera over
+    the pad centre and 2 cm off it, yaw every 15 degrees, attitude given.
+    """
+    from ardrone_autoland.vision.synthetic import RenderEffects as OwnEffects
+    from ardrone_autoland.vision.synthetic import SyntheticCamera
+
+    base = LandingPad.default()
+    layouts: list[tuple[str, LandingPad]] = [("ring (default)", base)]
+    for frac in (1.0, 0.6):
+        pad = nested_pad(base, 116, frac)
+        if pad is not None:
+            layouts.append((f"ring + nested {frac:g} cell", pad))
+    heights = (0.16, 0.18, 0.2, 0.22, 0.25, 0.3, 0.4, 0.5, 0.7, 1.0)
+    fx = OwnEffects(blur_sigma_px=0.6, noise_sigma=2.0, h264=True)
+    offsets = ((0.0, 0.0), (0.02, 0.0), (-0.014, 0.014))
+    yaws = np.radians(np.arange(0.0, 360.0, 15.0))
+    n = len(offsets) * len(yaws)
+    print(
+        f"\npad coverage: views with a pad pose / with the 13 cm marker decoded, of {n} per "
+        "height (yaw every 15 deg, over the centre and 2 cm off, attitude given)"
+    )
+    print("| layout | " + " | ".join(f"{h:.2f} m" for h in heights) + " |")
+    print("|---|" + "---:|" * len(heights))
+    rng = np.random.default_rng(seed)
+    for name, pad in layouts:
+        scene = SyntheticCamera(CAM, pad=pad, seed=seed)
+        det = MarkerDetector(CAM, pad=pad)
+        cells = []
+        for z in heights:
+            posed = main_seen = 0
+            for yaw in yaws:
+                for ox, oy in offsets:
+                    img = scene.render_at((ox, oy, z), float(yaw), effects=fx, rng=rng)
+                    det.reset()
+                    obs = det.detect(img, attitude_rad=(0.0, 0.0))
+                    posed += bool(obs)
+                    main_seen += bool(obs) and pad.main.marker_id in obs[0].marker_ids
+            cells.append(f"{posed}/{main_seen}")
+        print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 def main() -> int:
@@ -351,9 +441,12 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=3, help="frames per sweep position")
     ap.add_argument("--random", type=int, default=300, help="random poses")
     ap.add_argument("--empty", type=int, default=60, help="images without a marker")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--timing-only", action="store_true", help="skip the accuracy benches")
+    ap.add_argument(
+        "--pad-coverage", action="store_true", help="only the landing pad's low-height coverage"
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     try:
@@ -366,6 +459,9 @@ def main() -> int:
         f"OpenCV {cv2.__version__}, {os.cpu_count()} CPUs, seed {args.seed}"
     )
 
+    if args.pad_coverage:
+        pad_coverage(args.seed)
+        return 0
     if args.timing_only:
         timing(src, args.repeats, 40, rng)
         return 0

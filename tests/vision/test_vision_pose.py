@@ -303,3 +303,20 @@ def test_pad_pose_when_the_main_marker_no_longer_fits(
         assert 7 not in obs.marker_ids and len(obs.marker_ids) >= 1
         assert _err(obs.camera_position_m, pos) < 0.003
         assert abs(math.degrees(obs.yaw_rad - yaw)) < 1.0
+
+
+def test_macroblock_padded_frame_uses_the_pictures_intrinsics(scene: SyntheticCamera) -> None:
+    # The 2.0 encodes the 640x360 picture as 640x368; a decoder that ignores the SPS
+    # cropping gives 8 extra rows below it. Same pose as the cropped frame, not an error.
+    pos = (0.04, -0.03, 0.7)
+    img = scene.render_at(pos, 0.6)
+    padded = np.concatenate([img, np.repeat(img[-1:], 8, axis=0)], axis=0)
+    assert padded.shape[:2] == (368, 640)
+    det = MarkerDetector(CAM)
+    [ref] = det.detect(img, attitude_rad=(0.0, 0.0))
+    [obs] = det.detect(padded, attitude_rad=(0.0, 0.0))
+    np.testing.assert_allclose(obs.camera_position_m, ref.camera_position_m, atol=1e-6)
+    assert _err(obs.camera_position_m, pos) < 0.002
+    # Any other odd size is still refused rather than silently mis-scaled.
+    with pytest.raises(ValueError, match="aspect ratio"):
+        det.detect(np.zeros((400, 640, 3), np.uint8))

@@ -11,6 +11,7 @@ and yaw are solved.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -179,6 +180,11 @@ class MarkerObservation:
         return self.camera_position_m[2]
 
 
+def _macroblock_padded(size_px: int, padded_px: int) -> bool:
+    # Either the size itself (a multiple of 16 already) or rounded up to one.
+    return padded_px in (size_px, -(-size_px // 16) * 16)
+
+
 class MarkerDetector:
     """Detect markers and compute the camera pose over them.
 
@@ -248,7 +254,14 @@ class MarkerDetector:
         if (w, h) == self.camera.size_px:
             return self.camera
         if (w, h) not in self._scaled:
-            self._scaled[(w, h)] = self.camera.scaled(w, h)
+            cam = self.camera
+            if _macroblock_padded(cam.width_px, w) and _macroblock_padded(cam.height_px, h):
+                # The 2.0 encodes 640x360 as 640x368 (whole 16-px macroblocks); a decoder
+                # that ignores the SPS cropping hands over the padded frame. The extra rows
+                # are below the picture, so the intrinsics are those of the picture.
+                self._scaled[(w, h)] = dataclasses.replace(cam, width_px=w, height_px=h)
+            else:
+                self._scaled[(w, h)] = cam.scaled(w, h)
         return self._scaled[(w, h)]
 
     def detect_corners(
