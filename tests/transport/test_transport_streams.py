@@ -90,3 +90,28 @@ async def test_stream_as_context_manager_closes() -> None:
         latest.publish(1)
         assert await stream.receive(timeout_s=1.0) == 1
     assert stream.closed
+
+
+async def test_cancel_and_wait_finishes_a_task_that_swallows_one_cancel() -> None:
+    import asyncio
+
+    from ardrone_autoland.transport.streams import cancel_and_wait
+
+    swallowed = 0
+
+    async def stubborn() -> None:
+        nonlocal swallowed
+        while True:
+            try:
+                await asyncio.sleep(10)
+            except asyncio.CancelledError:
+                if swallowed:
+                    raise
+                swallowed += 1  # what 3.11's wait_for does when a cancel races completion
+
+    task = asyncio.create_task(stubborn())
+    await asyncio.sleep(0)
+    async with asyncio.timeout(5):
+        await cancel_and_wait(task)
+    assert task.cancelled()
+    assert swallowed == 1

@@ -201,8 +201,11 @@ async def cancel_and_wait(task: asyncio.Task[object] | None) -> None:
         if task is not None and not task.cancelled() and task.exception() is not None:
             log.error("channel_task_failed", task=task.get_name(), error=repr(task.exception()))
         return
-    task.cancel()
-    await asyncio.wait([task])
+    # Cancel until it is done: a task may catch one CancelledError (3.11's wait_for can
+    # swallow it), and close() must never hang on it.
+    while not task.done():
+        task.cancel()
+        await asyncio.wait([task], timeout=0.5)
     if not task.cancelled() and task.exception() is not None:
         # Closing must go on whatever a task died of; say so rather than raise here.
         log.error("channel_task_failed", task=task.get_name(), error=repr(task.exception()))

@@ -150,9 +150,10 @@ class VideoChannel:
         connection = 0
         while True:
             try:
-                reader, writer = await asyncio.wait_for(
-                    asyncio.open_connection(*self._addr), self._connect_timeout_s
-                )
+                # asyncio.timeout, not wait_for: on 3.11 wait_for can swallow a cancel that
+                # races with completion, and close() then waits forever.
+                async with asyncio.timeout(self._connect_timeout_s):
+                    reader, writer = await asyncio.open_connection(*self._addr)
             except (OSError, TimeoutError) as exc:
                 self.stats.connect_failures += 1
                 log.debug("video_connect_failed", error=str(exc), retry_s=delay_s)
@@ -182,7 +183,8 @@ class VideoChannel:
         frames = 0
         try:
             while True:
-                data = await asyncio.wait_for(reader.read(65536), self._read_timeout_s)
+                async with asyncio.timeout(self._read_timeout_s):
+                    data = await reader.read(65536)
                 if not data:
                     return frames
                 self.stats.bytes_received += len(data)
