@@ -205,9 +205,13 @@ class Drone:
             reconnect_min_s=self._video_reconnect[0],
             reconnect_max_s=self._video_reconnect[1],
         )
-        await self._at.start()
+        # The keepalive repeats REF; it waits for the first navdata so that a drone which
+        # is already flying gets the take-off bit, not a land that starts it descending.
+        await self._at.start(keepalive=False)
         await self._nav.start()
         first = await self._nav.wait_first(self._connect_timeout_s)
+        self._at.set_fly(bool(first.state & DroneState.FLYING))
+        self._at.start_keepalive()
         log.info(
             "drone_connected",
             host=self.host,

@@ -183,6 +183,17 @@ async def test_connect_leaves_bootstrap_with_acknowledged_navdata_demo() -> None
         assert sample.demo is not None and sample.demo.altitude_m == pytest.approx(1.0)
 
 
+async def test_connecting_to_a_flying_drone_keeps_it_flying() -> None:
+    # Taking over a drone already in the air: no REF may tell it to land before we know.
+    async with FakePeer(state=DroneState.NAVDATA_BOOTSTRAP | DroneState.FLYING) as peer:
+        async with peer.drone() as drone:
+            await asyncio.sleep(0.1)
+            refs = [r.command for r in peer.of_type(at.Ref)]
+            assert refs and all(r == at.TAKEOFF for r in refs), refs[:5]
+            assert drone.airborne
+        assert peer.of_type(at.Ref)[-1].command == at.LAND  # and land on leaving
+
+
 async def test_navdata_start_request_is_resent_until_packets_arrive() -> None:
     async with FakePeer(ignore_starts=2) as peer, peer.drone(navdata_resend_s=0.05) as drone:
         assert drone.navdata_latest is not None

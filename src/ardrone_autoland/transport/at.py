@@ -164,13 +164,18 @@ class AtChannel:
 
     # -- lifecycle -------------------------------------------------------------------------
 
-    async def start(self) -> None:
+    async def start(self, *, keepalive: bool = True) -> None:
         loop = asyncio.get_running_loop()
         transport, _ = await loop.create_datagram_endpoint(
             lambda: _AtProtocol(self.stats), remote_addr=self._addr
         )
         self._transport = transport
-        self._task = asyncio.create_task(self._keepalive(), name="ardrone-at-keepalive")
+        if keepalive:
+            self.start_keepalive()
+
+    def start_keepalive(self) -> None:
+        if self._task is None:
+            self._task = asyncio.create_task(self._keepalive(), name="ardrone-at-keepalive")
 
     async def _keepalive(self) -> None:
         # A deadline schedule rather than sleep(period) in a loop, so a late wake-up does
