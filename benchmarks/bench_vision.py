@@ -37,8 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ardrone_autoland.geometry import camera_rotation_world, wrap_angle
-from ardrone_autoland.vision import CameraModel, LandingPad, MarkerDetector, PadMarker
-from ardrone_autoland.vision.markers import marker_bits
+from ardrone_autoland.vision import CameraModel, LandingPad, MarkerDetector
 from ardrone_autoland.vision.pose import (
     CameraPose,
     choose_pose,
@@ -364,33 +363,6 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
 # ------------------------------------------------------------------- pad coverage
 
 
-def nested_pad(base: LandingPad, marker_id: int, fraction: float) -> LandingPad | None:
-    """``base`` plus a marker nested in the largest square of white code cells of its main
-    marker (the ArUco/AprilTag "fractal" idea), ``fraction`` of a cell wide per cell of
-    that square over two; ``None`` when the main marker's code has no 2x2 white square."""
-    main = base.main
-    bits = marker_bits("ARUCO_ORIGINAL", main.marker_id)
-    cells = bits.shape[0]
-    best: tuple[int, int, int] | None = None  # (k, row, col)
-    for k in range(cells - 2, 1, -1):
-        for r in range(1, cells - k):
-            for c in range(1, cells - k):
-                if bits[r : r + k, c : c + k].all():
-                    best = (k, r, c)
-                    break
-            if best:
-                break
-        if best:
-            break
-    if best is None:
-        return None
-    k, r, c = best
-    cell_m = main.size_m / cells
-    x = main.center_xy_m[0] - main.size_m / 2 + (c + k / 2) * cell_m
-    y = main.center_xy_m[1] + main.size_m / 2 - (r + k / 2) * cell_m
-    return LandingPad((*base.markers, PadMarker(marker_id, fraction * k / 2 * cell_m, (x, y))))
-
-
 def pad_coverage(seed: int) -> None:
     """Share of views with a pad pose, and with the main marker decoded, by height.
 
@@ -400,20 +372,19 @@ def pad_coverage(seed: int) -> None:
     from ardrone_autoland.vision.synthetic import RenderEffects as OwnEffects
     from ardrone_autoland.vision.synthetic import SyntheticCamera
 
-    base = LandingPad.default()
-    layouts: list[tuple[str, LandingPad]] = [("ring (default)", base)]
+    layouts: list[tuple[str, LandingPad]] = [("ring (default)", LandingPad.default())]
     for frac in (1.0, 0.6):
-        pad = nested_pad(base, 116, frac)
-        if pad is not None:
-            layouts.append((f"ring + nested {frac:g} cell", pad))
+        pad = LandingPad.default(nested=True, nested_cells=frac)
+        layouts.append((f"ring + nested {frac:g} cell", pad))
     heights = (0.16, 0.18, 0.2, 0.22, 0.25, 0.3, 0.4, 0.5, 0.7, 1.0)
     fx = OwnEffects(blur_sigma_px=0.6, noise_sigma=2.0, h264=True)
     offsets = ((0.0, 0.0), (0.02, 0.0), (-0.014, 0.014))
     yaws = np.radians(np.arange(0.0, 360.0, 15.0))
     n = len(offsets) * len(yaws)
     print(
-        f"\npad coverage: views with a pad pose / with the 13 cm marker decoded, of {n} per "
-        "height (yaw every 15 deg, over the centre and 2 cm off, attitude given)"
+        f"\npad coverage: views with a pad pose / with the 13 cm marker decoded / max position "
+        f"error (mm), of {n} per height (yaw every 15 deg, over the centre and 2 cm off, "
+        "attitude given)"
     )
     print("| layout | " + " | ".join(f"{h:.2f} m" for h in heights) + " |")
     print("|---|" + "---:|" * len(heights))
@@ -424,14 +395,19 @@ def pad_coverage(seed: int) -> None:
         cells = []
         for z in heights:
             posed = main_seen = 0
+            worst = 0.0
             for yaw in yaws:
                 for ox, oy in offsets:
                     img = scene.render_at((ox, oy, z), float(yaw), effects=fx, rng=rng)
                     det.reset()
                     obs = det.detect(img, attitude_rad=(0.0, 0.0))
-                    posed += bool(obs)
-                    main_seen += bool(obs) and pad.main.marker_id in obs[0].marker_ids
-            cells.append(f"{posed}/{main_seen}")
+                    if not obs:
+                        continue
+                    posed += 1
+                    main_seen += pad.main.marker_id in obs[0].marker_ids
+                    err = np.subtract(obs[0].camera_position_m, (ox, oy, z))
+                    worst = max(worst, float(np.linalg.norm(err)))
+            cells.append(f"{posed}/{main_seen}/{1000 * worst:.1f}")
         print(f"| {name} | " + " | ".join(cells) + " |")
 
 

@@ -329,3 +329,15 @@ def test_pad_cli_writes_the_exact_physical_size(tmp_path: Path) -> None:
     assert png_dpi(png.read_bytes()) == pytest.approx(200, abs=0.02)
     img = _decode_gray(png.read_bytes())
     assert img.shape[1] == round(w_mm / 25.4 * 200)
+
+
+def test_marker_nested_pad(tmp_path: Path) -> None:
+    from ardrone_autoland.vision import LandingPad
+    from ardrone_autoland.vision.printable import pad_sheet, sheet_svg
+
+    out = tmp_path / "pad.svg"
+    res = CliRunner().invoke(main, ["marker", "--pad", "--nested", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_text() == sheet_svg(pad_sheet(LandingPad.default(nested=True)))
+    res = CliRunner().invoke(main, ["marker", "--nested", "-o", str(tmp_path / "m.svg")])
+    assert res.exit_code == 2 and "--pad" in res.output

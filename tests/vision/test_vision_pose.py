@@ -320,3 +320,58 @@ def test_macroblock_padded_frame_uses_the_pictures_intrinsics(scene: SyntheticCa
     # Any other odd size is still refused rather than silently mis-scaled.
     with pytest.raises(ValueError, match="aspect ratio"):
         det.detect(np.zeros((400, 640, 3), np.uint8))
+
+
+def test_nested_marker_sits_in_the_main_markers_white_cells() -> None:
+    from ardrone_autoland.vision.markers import marker_bits, nested_marker
+
+    pad = LandingPad.default(nested=True)
+    assert len(pad.markers) == 18 and pad.markers[-1].marker_id == 116
+    inner = pad.markers[-1]
+    # Marker 7's only 2x2 white square is rows 4-5, columns 3-4 of its 7x7 cells.
+    bits = marker_bits("ARUCO_ORIGINAL", 7)
+    assert bits[4:6, 3:5].all()
+    cell = SIZE_M / 7
+    assert inner.center_xy_m == pytest.approx((-SIZE_M / 2 + 4 * cell, SIZE_M / 2 - 5 * cell))
+    assert inner.size_m == pytest.approx(0.6 * cell)
+    # Its white margin stays inside the white square.
+    half_white = cell  # the 2x2 square's half side
+    assert inner.size_m / 2 * (9 / 7) < half_white
+    # A marker whose code has no 2x2 white square cannot take one.
+    solid = next(
+        i
+        for i in range(1024)
+        if not any(
+            marker_bits("ARUCO_ORIGINAL", i)[r : r + 2, c : c + 2].all()
+            for r in range(1, 5)
+            for c in range(1, 5)
+        )
+    )
+    assert nested_marker(pad.main.__class__(solid, SIZE_M, (0.0, 0.0)), 200) is None
+    with pytest.raises(ValueError, match="no 2x2 square"):
+        LandingPad.default(main_id=solid, nested=True)
+
+
+def test_nested_pad_gives_a_pose_at_20_cm_at_45_degrees() -> None:
+    ring = LandingPad.default()
+    nested = LandingPad.default(nested=True)
+    for yaw in (math.radians(45.0), math.radians(135.0)):
+        pos = (0.005, -0.005, 0.2)
+        img_ring = SyntheticCamera(CAM, pad=ring, seed=4).render_at(pos, yaw)
+        # Nothing of the ring fits the 18.6 x 10.5 cm view at 45 degrees.
+        assert MarkerDetector(CAM, pad=ring).detect(img_ring, attitude_rad=(0.0, 0.0)) == []
+        img = SyntheticCamera(CAM, pad=nested, seed=4).render_at(pos, yaw)
+        [obs] = MarkerDetector(CAM, pad=nested).detect(img, attitude_rad=(0.0, 0.0))
+        assert 116 in obs.marker_ids
+        assert _err(obs.camera_position_m, pos) < 0.002
+        assert abs(math.degrees(obs.yaw_rad - yaw)) < 1.0
+    # Higher up, the main marker still decodes with the nested one inside it.
+    scene = SyntheticCamera(CAM, pad=nested, seed=4)
+    for z, yaw in ((0.7, 0.0), (1.0, 0.5), (1.5, -2.0)):
+        ids = {
+            i
+            for i, _ in MarkerDetector(CAM, pad=nested).detect_corners(
+                scene.render_at((0.02, 0.0, z), yaw)
+            )
+        }
+        assert 7 in ids

@@ -114,3 +114,14 @@ def test_svg_caption_fits_a_small_sheet() -> None:
     assert fit is not None and float(fit.group(1)) == pytest.approx(room, abs=1e-3)
     # A large sheet's caption has room: left as it is.
     assert "textLength" not in sheet_svg(marker_sheet(7, 0.3))
+
+
+def test_nested_pad_sheet_prints_every_marker_and_detects() -> None:
+    pad = LandingPad.default(nested=True)
+    sheet = pad_sheet(pad)
+    assert "ids 100-115 + 1 x 1.1 cm id 116" in sheet_svg(sheet)
+    raster = sheet_raster(sheet, dpi=300)
+    h, w = raster.shape
+    cam = CameraModel(w, h, 800.0, 800.0, w / 2, h / 2)
+    ids = {i for i, _ in MarkerDetector(cam, pad=pad).detect_corners(raster)}
+    assert ids == set(pad.ids)

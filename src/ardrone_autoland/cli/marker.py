@@ -45,6 +45,12 @@ from ardrone_autoland.vision.printable import marker_sheet, pad_sheet, sheet_png
     help="With --pad: id of the first small marker (the others follow).",
 )
 @click.option(
+    "--nested",
+    is_flag=True,
+    help="With --pad: one more marker inside the main marker's white cells, for a pose "
+    "at 0.16-0.2 m at any yaw (LandingPad.default(nested=True); detect with the same pad).",
+)
+@click.option(
     "-o",
     "--output",
     required=True,
@@ -59,6 +65,7 @@ def command(
     pad: bool,
     small_size_m: float,
     first_small_id: int,
+    nested: bool,
     output: Path,
     dpi: float,
 ) -> None:
@@ -75,9 +82,13 @@ def command(
                 main_size_m=size_m,
                 small_size_m=small_size_m,
                 first_small_id=first_small_id,
+                nested=nested,
+                dictionary=dictionary,
             )
             sheet = pad_sheet(layout, dictionary)
         else:
+            if nested:
+                raise click.BadParameter("--nested needs --pad", param_hint="--nested")
             sheet = marker_sheet(marker_id, size_m, dictionary)
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc

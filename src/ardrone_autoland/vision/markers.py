@@ -101,13 +101,22 @@ class LandingPad:
         gap_m: float = 0.008,
         per_side: int = 3,
         first_small_id: int = 100,
+        *,
+        nested: bool = False,
+        nested_cells: float = 0.6,
+        dictionary: str = "ARUCO_ORIGINAL",
     ) -> LandingPad:
         """The main marker ringed by small ones: ``per_side`` along each edge plus the four
         corners (ids from ``first_small_id``, clockwise from the top-left corner).
 
         Below ~0.25 m the 13 cm marker no longer fits the 640x360 bottom image; the ring,
-        ``gap_m`` outside its edge, keeps a pose down to 0.22 m at any yaw but near 45
-        degrees, and to 0.20 m near 0 / 90 degrees (measured on rendered views).
+        ``gap_m`` outside its edge, keeps a pose at 0.22 m at most yaws and at 0.20 m in
+        two views of three (none near 45 degrees: the view's short side, 10.5 cm at 0.2 m,
+        then leaves no room beside the main marker). ``nested=True`` adds one more marker
+        (the next id after the ring) inside the main marker's largest square of white
+        code cells, ``nested_cells`` of a cell wide per cell of that square over two (see
+        :func:`nested_marker`): a pose at 0.16-0.20 m at any yaw, for a few percent of the
+        main marker's decodes at 0.3-0.5 m (docs/vision.md has the measurements).
         """
         offset = main_size_m / 2 + gap_m + small_size_m / 2
         # Positions along one side, spread over the main marker's edge.
@@ -123,7 +132,16 @@ class LandingPad:
         ring += [(-a, -offset) for a in along] + [(-offset, -offset)]
         ring += [(-offset, a) for a in along]
         small = tuple(PadMarker(first_small_id + i, small_size_m, xy) for i, xy in enumerate(ring))
-        return cls((PadMarker(main_id, main_size_m, (0.0, 0.0)), *small))
+        main = PadMarker(main_id, main_size_m, (0.0, 0.0))
+        if not nested:
+            return cls((main, *small))
+        inner = nested_marker(main, first_small_id + len(ring), dictionary, nested_cells)
+        if inner is None:
+            raise ValueError(
+                f"marker {main_id} of {dictionary} has no 2x2 square of white cells to nest "
+                "a marker in"
+            )
+        return cls((main, *small, inner))
 
     @property
     def main(self) -> PadMarker:
@@ -144,6 +162,31 @@ class LandingPad:
         xs = [m.center_xy_m[0] + s * m.size_m / 2 for m in self.markers for s in (-1, 1)]
         ys = [m.center_xy_m[1] + s * m.size_m / 2 for m in self.markers for s in (-1, 1)]
         return min(xs), max(xs), min(ys), max(ys)
+
+
+def nested_marker(
+    main: PadMarker, marker_id: int, dictionary: str = "ARUCO_ORIGINAL", cells: float = 0.6
+) -> PadMarker | None:
+    """A marker inside the largest square of white code cells of ``main`` (the idea of the
+    ArUco "fractal" and nested AprilTag pads), or ``None`` if there is no 2x2 one.
+
+    Its side is ``cells`` of a cell per cell of that square over two. ArUco reads each of
+    the main marker's bits from the whole cell, so the nested marker must leave the cells
+    it sits on mostly white: at 1 cell (a quarter of each of four cells black-bordered)
+    the main marker failed to decode in up to 70 % of views at 0.7 m; at 0.6 cell, in a
+    few percent at 0.3-0.5 m and never from 0.7 m up (rendered views, docs/vision.md).
+    """
+    bits = marker_bits(dictionary, main.marker_id)
+    n = bits.shape[0]
+    for k in range(n - 2, 1, -1):  # the code cells, inside the one-cell black border
+        for r in range(1, n - k):
+            for c in range(1, n - k):
+                if bits[r : r + k, c : c + k].all():
+                    cell_m = main.size_m / n
+                    x = main.center_xy_m[0] - main.size_m / 2 + (c + k / 2) * cell_m
+                    y = main.center_xy_m[1] + main.size_m / 2 - (r + k / 2) * cell_m
+                    return PadMarker(marker_id, cells * k / 2 * cell_m, (x, y))
+    return None
 
 
 # ----------------------------------------------------------------------- observation

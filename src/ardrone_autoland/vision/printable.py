@@ -100,13 +100,21 @@ def pad_sheet(pad: LandingPad, dictionary: str = "ARUCO_ORIGINAL") -> Sheet:
     body_h = (y_max - y_min) * 1000.0 + 2 * quiet_mm
     font = max(3.0, min(6.0, width * 0.02))
     main = pad.main
-    others = sorted(m.marker_id for m in pad.markers[1:])
-    contiguous = others == list(range(others[0], others[-1] + 1)) if others else False
-    id_text = f"{others[0]}-{others[-1]}" if contiguous else ", ".join(map(str, others))
-    small_cm = min(m.size_m for m in pad.markers[1:]) * 100 if others else 0.0
+    # One caption part per marker size (the ring, a nested marker), largest first.
+    by_size: dict[float, list[int]] = {}
+    for m in pad.markers[1:]:
+        by_size.setdefault(round(m.size_m, 6), []).append(m.marker_id)
+    parts = []
+    for size_m, ids in sorted(by_size.items(), reverse=True):
+        ids.sort()
+        contiguous = len(ids) > 1 and ids == list(range(ids[0], ids[-1] + 1))
+        id_text = f"ids {ids[0]}-{ids[-1]}" if contiguous else "id" + "s" * (len(ids) > 1)
+        if not contiguous:
+            id_text += " " + ", ".join(map(str, ids))
+        parts.append(f"{len(ids)} x {size_m * 100:.1f} cm {id_text}")
     lines = [
         f"landing pad {name}: main id {main.marker_id} {main.size_m * 100:.1f} cm",
-        f"+ {len(others)} x {small_cm:.1f} cm ids {id_text}; print at 100 %",
+        "+ " + " + ".join(parts) + "; print at 100 %" if parts else "print at 100 %",
     ]
     captions = tuple(
         (quiet_mm, body_h + font * (1 + 1.4 * i), font, line) for i, line in enumerate(lines)
