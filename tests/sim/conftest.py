@@ -6,12 +6,20 @@ indirect=True)``.
 
 ``raw_client``: a factory for :class:`RawClient`, a deliberately dumb client built only
 from the codecs (no transport/, no drone.py), for testing the server's wire behaviour.
+
+``start_autoland_sim``: a factory running ``autoland sim`` in a subprocess, as a user
+does, returning it and its ready line; stopped with Ctrl-C at teardown.
 """
 
 from __future__ import annotations
 
 import asyncio
-from collections.abc import AsyncIterator, Callable
+import os
+import select
+import signal
+import subprocess
+import sys
+from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Any
 
 import pytest
@@ -110,3 +118,40 @@ class RawClient:
 @pytest.fixture
 def raw_client() -> type[RawClient]:
     return RawClient
+
+
+@pytest.fixture
+def start_autoland_sim() -> Iterator[Callable[..., tuple[subprocess.Popen[str], str]]]:
+    """``start(*args)`` runs ``python -m ardrone_autoland sim *args`` as a user would and
+    returns the process and its first stdout line (the test fails, with stderr, if no
+    "ready" line comes within ``timeout_s``). Processes still running at teardown get a
+    Ctrl-C (SIGINT), as a user would stop them, then a kill."""
+    procs: list[subprocess.Popen[str]] = []
+
+    def start(*args: str, timeout_s: float = 30.0) -> tuple[subprocess.Popen[str], str]:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "ardrone_autoland", "sim", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        procs.append(proc)
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+        line = proc.stdout.readline() if ready else ""
+        if "ready" not in line:
+            proc.kill()
+            _, err = proc.communicate(timeout=5)
+            pytest.fail(f"autoland sim did not start (ports busy?): {line!r} {err}")
+        return proc, line
+
+    yield start
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

@@ -17,19 +17,16 @@ from __future__ import annotations
 import asyncio
 import importlib
 import json
-import os
-import select
-import signal
 import struct
 import subprocess
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from ardrone_autoland.protocol.pave import PaveFramer, pave_bytes
+from ardrone_autoland.protocol.pave import PaveFrame, PaveFramer, pave_bytes
 from ardrone_autoland.sim.fake_drone import FakeDrone
 from ardrone_autoland.sim.scenario import Scenario
 
@@ -70,7 +67,7 @@ def test_sdk_decoder_reads_the_real_capture_and_our_stream_alike(
         scenario = Scenario(start_airborne=True, start_position_m=(0.0, 0.0, 1.0))
         async with FakeDrone(scenario=scenario) as fake:
             reader, writer = await asyncio.open_connection(HOST, fake.video_port)
-            framer, frames = PaveFramer(), []
+            framer, frames = PaveFramer(), list[PaveFrame]()
             async with asyncio.timeout(5.0):
                 while len(frames) < 5:
                     frames.extend(framer.feed(await reader.read(65536)))
@@ -82,32 +79,11 @@ def test_sdk_decoder_reads_the_real_capture_and_our_stream_alike(
 
 
 @pytest.fixture
-def autoland_sim() -> Iterator[subprocess.Popen[str]]:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ardrone_autoland", "sim", "--host", HOST, "--duration-s", "60"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    try:
-        assert proc.stdout is not None
-        ready, _, _ = select.select([proc.stdout], [], [], 30.0)
-        line = proc.stdout.readline() if ready else ""
-        if "ready" not in line:
-            proc.kill()
-            _, err = proc.communicate(timeout=5)
-            pytest.fail(f"autoland sim did not start (ports 5554-5556 busy?): {line!r} {err}")
-        assert "at 5556/udp navdata 5554/udp video 5555/tcp" in line
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)  # Ctrl-C, as a user would stop it
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+def autoland_sim(start_autoland_sim: Callable[..., Any]) -> subprocess.Popen[str]:
+    # Stopped with Ctrl-C at teardown, as a user would (the fixture factory does it).
+    proc, line = start_autoland_sim("--host", HOST, "--duration-s", "60")
+    assert "at 5556/udp navdata 5554/udp video 5555/tcp" in line
+    return proc
 
 
 # The client side, run in a fresh interpreter: ardrone-sdk forks its network process, and a

@@ -2,31 +2,22 @@
 
 from __future__ import annotations
 
-import os
 import re
-import select
 import socket
 import subprocess
-import sys
+from collections.abc import Callable
 
 from ardrone_autoland.protocol.navdata import DroneState, parse_navdata
 
 
-def test_autoland_sim_prints_one_ready_line_and_binds_loopback_by_default() -> None:
+def test_autoland_sim_prints_one_ready_line_and_binds_loopback_by_default(
+    start_autoland_sim: Callable[..., tuple[subprocess.Popen[str], str]],
+) -> None:
     # No --host: the default must be the loopback address. Ephemeral ports so the test
     # does not need 5554-5556 free.
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "ardrone_autoland", "sim", "--duration-s", "2.5"]
-        + [f"--{name}-port=0" for name in ("at", "navdata", "video", "control")],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    ports = [f"--{name}-port=0" for name in ("at", "navdata", "video", "control")]
+    proc, line = start_autoland_sim("--duration-s", "2.5", *ports)
     try:
-        assert proc.stdout is not None
-        ready, _, _ = select.select([proc.stdout], [], [], 30.0)
-        line = proc.stdout.readline() if ready else ""
         match = re.fullmatch(
             r"fake AR\.Drone 2\.0 ready on 127\.0\.0\.1: at (\d+)/udp navdata (\d+)/udp "
             r"video (\d+)/tcp control (\d+)/tcp seed 0\n",
