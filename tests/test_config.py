@@ -12,6 +12,7 @@ from ardrone_autoland.config import (
     LandingConfig,
     config_from_dict,
     dump_config,
+    landing_pad,
     load_config,
     parse_config,
     vision_kwargs,
@@ -121,6 +122,9 @@ method = "epnp"
         ("[vision]\nmethod = 'magic'\n", "vision.method"),
         ("mission = 3\n", "mission"),
         ("[marker]\nmarker_id = 1.5\n", "marker.marker_id"),
+        ("[marker]\npad = 'square'\n", "marker.pad"),
+        ("[marker]\npad_small_size_m = 0.0\n", "marker.pad_small_size_m"),
+        ("[marker]\npad_first_small_id = -3\n", "marker.pad_first_small_id"),
     ],
 )
 def test_bad_keys_and_values_name_the_dotted_key(text: str, key: str) -> None:
@@ -150,3 +154,61 @@ def test_a_flight_log_header_config_reads_back() -> None:
 
     config = config_from_dict({"controller": {"strategy": "pid"}, "marker": {"marker_id": 3}})
     assert config_from_dict(to_jsonable(config)) == config
+
+
+# ------------------------------------------------------------------------ landing pad
+
+
+def test_a_pad_config_round_trips_through_toml_and_builds_the_vision_pad() -> None:
+    from ardrone_autoland.vision.markers import LandingPad
+
+    config = parse_config(
+        "[marker]\nmarker_id = 7\npad = 'nested'\npad_small_size_m = 0.025\n"
+        "pad_first_small_id = 200\n"
+    )
+    assert config.marker.pad == "nested"
+    assert parse_config(dump_config(config)) == config
+    pad = landing_pad(config)
+    assert pad == LandingPad.default(main_id=7, small_size_m=0.025, first_small_id=200, nested=True)
+    assert pad is not None and pad.main.marker_id == 7 and len(pad.markers) == 18
+    ring = landing_pad(
+        dataclasses.replace(config, marker=dataclasses.replace(config.marker, pad="ring"))
+    )
+    assert ring is not None and len(ring.markers) == 17
+    assert landing_pad(LandingConfig()) is None
+
+
+def test_pad_defaults_are_the_vision_and_simulator_defaults() -> None:
+    """The config repeats LandingPad.default's numbers (importing vision here would load
+    OpenCV for every config read); this keeps them from drifting apart."""
+    import inspect
+
+    from ardrone_autoland.sim.scenario import Scenario
+    from ardrone_autoland.vision.markers import LandingPad
+
+    params = inspect.signature(LandingPad.default).parameters
+    marker = LandingConfig().marker
+    assert marker.pad_small_size_m == params["small_size_m"].default == Scenario().pad_small_size_m
+    assert marker.pad_first_small_id == params["first_small_id"].default
+    assert marker.pad_first_small_id == Scenario().pad_first_small_id
+    assert marker.marker_size_m == params["main_size_m"].default
+
+
+@pytest.mark.parametrize(
+    ("marker", "key", "message"),
+    [
+        ({"pad": "ring"}, "marker.marker_id", "needs its main marker's id"),
+        ({"pad": "ring", "marker_id": 105}, "marker.pad_first_small_id", "also one of"),
+        (
+            {"pad": "ring", "marker_id": 3, "dictionary": "4X4_50"},
+            "marker.pad_first_small_id",
+            "do not fit",
+        ),
+        ({"pad": "nested", "marker_id": 0}, "marker.pad", "no 2x2 square"),
+    ],
+)
+def test_a_pad_that_cannot_be_built_names_the_key(marker: dict, key: str, message: str) -> None:
+    config = config_from_dict({"marker": marker})
+    with pytest.raises(ConfigError, match=message) as info:
+        landing_pad(config)
+    assert info.value.key == key

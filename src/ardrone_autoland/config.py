@@ -24,9 +24,12 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 from ardrone_autoland.errors import ConfigError
+
+if TYPE_CHECKING:
+    from ardrone_autoland.vision.markers import LandingPad
 
 # Field-name suffixes whose values are durations, rates, sizes or percentages: negative
 # values are always a typo and would make the mission misbehave silently.
@@ -78,6 +81,23 @@ class MarkerConfig:
     dictionary: str = "ARUCO_ORIGINAL"
     # Detections of a lower quality (0..1: partly hidden, blurred) are not fused.
     min_quality: float = 0.0
+    # A landing pad around the marker (autoland marker --pad): "none", "ring" (small
+    # markers around it: a pose down to about 0.22 m, where the 13 cm marker no longer
+    # fits the image) or "nested" (the ring plus one inside the main marker: down to about
+    # 0.16 m). The pad's main marker is marker_id, which a pad therefore needs.
+    pad: Literal["none", "ring", "nested"] = "none"
+    # With a pad: side of the small markers, metres (vision.LandingPad.default's default).
+    pad_small_size_m: float = 0.02
+    # With a pad: id of the first small marker; the others follow it clockwise.
+    pad_first_small_id: int = 100
+
+    def __post_init__(self) -> None:
+        if self.pad_small_size_m <= 0:
+            raise ValueError(f"pad_small_size_m must be positive, got {self.pad_small_size_m}")
+        if self.pad_first_small_id < 0:
+            raise ValueError(
+                f"pad_first_small_id must not be negative, got {self.pad_first_small_id}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,6 +193,48 @@ def _field_types(cls: type) -> dict[str, Any]:
 def vision_kwargs(config: LandingConfig) -> dict[str, Any]:
     """The ``[vision]`` table as keyword arguments for ``vision.MarkerDetector``."""
     return {f.name: getattr(config.vision, f.name) for f in dataclasses.fields(config.vision)}
+
+
+def landing_pad(config: LandingConfig) -> LandingPad | None:
+    """The ``[marker]`` pad as a ``vision.LandingPad`` (None for ``pad = "none"``).
+
+    The layout itself is ``LandingPad.default``'s, the one ``autoland marker --pad`` prints
+    and the simulator renders; the config only chooses its parameters. Raises
+    :class:`ConfigError` when the pad cannot be built (no main marker id, ids that do not
+    fit the dictionary or collide).
+    """
+    marker = config.marker
+    if marker.pad == "none":
+        return None
+    from ardrone_autoland.vision.markers import LandingPad, aruco_dictionary
+
+    if marker.marker_id < 0:
+        raise ConfigError(
+            "marker.marker_id", f"a landing pad ({marker.pad!r}) needs its main marker's id"
+        )
+    try:
+        pad = LandingPad.default(
+            main_id=marker.marker_id,
+            main_size_m=marker.marker_size_m,
+            small_size_m=marker.pad_small_size_m,
+            first_small_id=marker.pad_first_small_id,
+            nested=marker.pad == "nested",
+            dictionary=marker.dictionary,
+        )
+        known = int(aruco_dictionary(marker.dictionary).bytesList.shape[0])
+    except ValueError as exc:
+        raise ConfigError("marker.pad", str(exc)) from exc
+    if max(pad.ids) >= known:
+        raise ConfigError(
+            "marker.pad_first_small_id",
+            f"pad ids up to {max(pad.ids)} do not fit {marker.dictionary} (0..{known - 1})",
+        )
+    if len(set(pad.ids)) != len(pad.ids):
+        raise ConfigError(
+            "marker.pad_first_small_id",
+            f"marker id {marker.marker_id} is also one of the pad's small marker ids",
+        )
+    return pad
 
 
 # ---------------------------------------------------------------------------- reading
