@@ -20,12 +20,15 @@ from ardrone_autoland.mission import (
     MissionUpdate,
     _Runner,
     describe_abort,
+    make_detector,
     preflight_problem,
     run_landing,
+    select_observation,
 )
 from ardrone_autoland.recorder import FlightRecorder, read_flight, replay_flight
-from ardrone_autoland.sim.fake_drone import FakeDrone
+from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state
 from ardrone_autoland.sim.scenario import Scenario
+from ardrone_autoland.sim.video_out import VideoPipeline
 
 
 def _reading(t: float, **kw: Any) -> NavReading:
@@ -127,8 +130,9 @@ async def test_refuses_to_take_off_below_the_battery_minimum() -> None:
         return result
 
     result = await _with_drone(Scenario(), body)
-    assert not result.landed and not result.airborne
+    assert not result.landed and not result.airborne and not result.flew
     assert result.reason.startswith("refused: battery")
+    assert result.marker_id is None
 
 
 @pytest.mark.slow
@@ -163,7 +167,8 @@ async def test_a_swapped_in_controller_drives_the_landing(tmp_path: Path) -> Non
     finally:
         recorder.close()
     assert result.landed and result.reason == "landed"
-    assert result.airborne
+    # It flew, and navdata confirmed the landing: nothing is left in the air.
+    assert result.flew and not result.airborne
     assert len(calls) >= 10 and result.ticks == len(calls)
     assert updates and updates[-1].phase == "TOUCHDOWN"
     assert result.navdata_samples > 10
@@ -194,3 +199,109 @@ async def test_an_exception_in_the_controller_lands_then_propagates() -> None:
         assert not math.isnan(fake.truth.position_m[2])
 
     await _with_drone(Scenario(start_airborne=True), body)
+
+
+# ------------------------------------------------------- landing pad and marker choice
+
+ABOVE: dict[str, Any] = dict(
+    start_airborne=True, start_position_m=(0.0, 0.0, 1.0), start_yaw_rad=0.0
+)
+
+
+def _render(scenario: Scenario, position_m: tuple[float, float, float]) -> Any:
+    rotation = camera_pose(initial_state(scenario), True)[1]
+    return VideoPipeline(scenario).render(position_m, rotation, True)
+
+
+def test_the_detector_with_the_configured_pad_gives_a_pose_at_0_22_m() -> None:
+    """At 0.22 m the 13 cm marker does not fit the image: only the pad's ring gives a pose."""
+    scenario = Scenario(**ABOVE, landing_pad=True)
+    image = _render(scenario, (0.004, -0.003, 0.22))
+    single = make_detector(config_from_dict({"marker": {"marker_id": 0}}))
+    assert single.detect(image) == []
+    detector = make_detector(config_from_dict({"marker": {"marker_id": 0, "pad": "ring"}}))
+    assert detector.pad == scenario.pad()
+    (obs,) = detector.detect(image)
+    assert obs.marker_id == 0 and 0 not in obs.marker_ids and len(obs.marker_ids) >= 2
+    assert obs.camera_position_m == pytest.approx((0.004, -0.003, 0.22), abs=0.005)
+
+
+# A view with the landing marker (id 0) and a decoy (id 7) both in the picture.
+DECOY = Scenario(
+    start_airborne=True,
+    start_position_m=(0.1, 0.0, 1.0),
+    start_yaw_rad=0.4,
+    second_marker_id=7,
+    second_marker_position_m=(0.3, 0.0),
+    second_marker_yaw_rad=0.6,
+)
+
+
+def _decoy_observations() -> list[Any]:
+    image = _render(DECOY, DECOY.start_position())
+    observations = make_detector(LandingConfig()).detect(image, attitude_rad=(0.0, 0.0))
+    assert sorted(o.marker_id for o in observations) == [0, 7]
+    return observations
+
+
+def test_without_a_marker_id_the_marker_where_the_estimate_expects_it_is_chosen() -> None:
+    observations = _decoy_observations()
+    # From the drone (yaw 0.4), marker 0 is 4 cm ahead and 9 cm left, the decoy 8 cm
+    # behind and 18 cm right: the same image gives whichever the estimate points at.
+    near_0 = select_observation(observations, marker_id=None, expected_fr_m=(0.0, -0.05))
+    near_7 = select_observation(observations, marker_id=None, expected_fr_m=(-0.1, 0.2))
+    assert near_0.marker_id == 0 and near_7.marker_id == 7
+    assert near_0.camera_position_m == pytest.approx((0.1, 0.0, 1.0), abs=0.01)
+    # A configured (or locked) id wins over any estimate; an absent one gives nothing.
+    assert select_observation(observations, marker_id=7, expected_fr_m=(0.0, 0.0)).marker_id == 7
+    assert select_observation(observations, marker_id=3, expected_fr_m=None) is None
+    assert select_observation([], marker_id=None, expected_fr_m=None) is None
+
+
+def test_the_runner_locks_onto_the_first_marker_it_fuses() -> None:
+    observations = _decoy_observations()
+    # The user's hint: the marker is right below the take-off point.
+    r = _runner(config_from_dict({"mission": {"target_m": [0.0, 0.0]}}))
+    r.start(100.0, _reading(100.0, psi_rad=0.4))
+    assert r.marker_id is None
+    assert r.choose(observations).marker_id == 0
+    assert r.marker_id == 0
+    # The decoy alone (the landing marker out of view) is not steered on.
+    assert r.choose([o for o in observations if o.marker_id == 7]) is None
+    # A configured id is used from the start.
+    r7 = _runner(config_from_dict({"marker": {"marker_id": 7}}))
+    r7.start(100.0, _reading(100.0))
+    assert r7.marker_id == 7 and r7.choose(observations).marker_id == 7
+
+
+@pytest.mark.slow
+async def test_without_a_marker_id_it_lands_on_the_marker_not_the_decoy() -> None:
+    async def body(fake: FakeDrone, drone: Drone) -> Any:
+        result = await run_landing(drone, LandingConfig())
+        x, y, _ = fake.truth.position_m
+        return result, math.hypot(x, y)
+
+    result, distance_m = await _with_drone(DECOY, body)
+    assert result.landed, result.reason
+    assert result.marker_id == 0
+    assert distance_m < 0.065  # on the 13 cm landing marker, 30 cm from the decoy
+
+
+@pytest.mark.slow
+async def test_airborne_stays_true_when_the_landing_is_not_confirmed() -> None:
+    """The pilot declares touchdown at once, but with no time to wait for navdata to say
+    landed, the result must not claim the drone is down."""
+
+    def touchdown(pilot: Any, now_s: float, config: Any) -> Any:
+        _, pilot = pilot_mod.tick(pilot, now_s, config)
+        c = dataclasses.replace(pilot.controller, phase=Phase.TOUCHDOWN)
+        return LAND_COMMAND, dataclasses.replace(pilot, controller=c)
+
+    config = config_from_dict({"mission": {"land_timeout_s": 0.0}})
+
+    async def body(fake: FakeDrone, drone: Drone) -> Any:
+        return await run_landing(drone, config, controller=touchdown)
+
+    result = await _with_drone(Scenario(start_airborne=True), body)
+    assert result.flew and result.airborne
+    assert not result.landed and "did not report landed" in result.reason

@@ -33,12 +33,12 @@ from typing import Any, Protocol
 import structlog
 
 from ardrone_autoland import clock
-from ardrone_autoland.config import LandingConfig, vision_kwargs
+from ardrone_autoland.config import LandingConfig, landing_pad, vision_kwargs
 from ardrone_autoland.control import AbortReason, Phase
 from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.errors import LinkLostError, MissionAborted, StreamClosedError
 from ardrone_autoland.estimation import EstimatorParams, estimate_at
-from ardrone_autoland.geometry import camera_tilt_from_navdata
+from ardrone_autoland.geometry import camera_tilt_from_navdata, world_to_heading
 
 log = structlog.get_logger(__name__)
 
@@ -79,7 +79,9 @@ class LandingResult:
     """Horizontal distance from the camera to the marker centre at the end, from the last
     marker fix if one was recent, else from the estimate."""
     airborne: bool
-    """Whether the drone left the ground during this call."""
+    """Whether the drone may still be in the air as this returns: it flew during this call
+    and navdata has not confirmed it landed (False after a confirmed touchdown or abort
+    landing, and when it never left the ground). True means: go and check on it."""
     frames: int
     detections: int
     navdata_samples: int
@@ -87,6 +89,12 @@ class LandingResult:
     dropped_packets: int
     max_nav_age_s: float
     max_frame_age_s: float
+    flew: bool = False
+    """Whether the drone was in the air during this call (took off, or was taken over while
+    flying), whatever happened next."""
+    marker_id: int | None = None
+    """The marker the landing steered on: ``[marker] marker_id``, or without one the id
+    locked onto at the first fix (see :func:`select_observation`); None if none was seen."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,6 +172,11 @@ class _Runner:
         self.video_since_s = math.inf
         self.last_command: Any = None
         self.emergency_sent = False
+        marker_id = config.marker.marker_id
+        # Without a configured id, the id of the first marker fused: later frames use it
+        # only, so a second marker that comes into view cannot take over the landing.
+        self.marker_id: int | None = None if marker_id < 0 else marker_id
+        self.several_markers_logged = False
 
     # -- recording helpers -------------------------------------------------------------
 
@@ -258,12 +271,31 @@ class _Runner:
         reading = min(self.nav_history, key=lambda r: abs(r.time_s - t_s))
         return camera_tilt_from_navdata(reading.theta_rad, reading.phi_rad)
 
-    def detect(self, image: Any, attitude: tuple[float, float] | None) -> Any:
-        """Worker thread: detection and pose. Returns the best observation or None."""
-        observations = self.detector.detect(image, attitude_rad=attitude)
-        if not observations:
-            return None
-        return max(observations, key=lambda o: float(getattr(o, "quality", 1.0)))
+    def detect(self, image: Any, attitude: tuple[float, float] | None) -> list[Any]:
+        """Worker thread: detection and pose of every marker in the image."""
+        return list(self.detector.detect(image, attitude_rad=attitude) or [])
+
+    def choose(self, observations: list[Any]) -> Any:
+        """On the loop: the observation to steer on (see :func:`select_observation`),
+        locking onto its id when no marker id is configured."""
+        expected = None
+        estimate = _estimate_of(self.pilot)
+        if estimate is not None:
+            x, y, _ = (float(v) for v in estimate.position_m)
+            expected = world_to_heading(-x, -y, float(estimate.yaw_rad))
+        chosen = select_observation(observations, marker_id=self.marker_id, expected_fr_m=expected)
+        ids = sorted({int(o.marker_id) for o in observations})
+        if self.marker_id is None and len(ids) > 1 and not self.several_markers_logged:
+            self.several_markers_logged = True
+            self.event("several_markers", marker_ids=ids)
+        if (
+            self.marker_id is None
+            and chosen is not None
+            and float(getattr(chosen, "quality", 1.0)) >= self.config.marker.min_quality
+        ):
+            self.marker_id = int(chosen.marker_id)
+            self.event("marker_locked", marker_id=self.marker_id, marker_ids=ids)
+        return chosen
 
     async def video_loop(self) -> None:
         stream = self.drone.frames()
@@ -279,7 +311,8 @@ class _Runner:
                 # Never on the loop: OpenCV holds the GIL only briefly, so navdata and
                 # ticks keep flowing while this runs. Frames arriving meanwhile replace
                 # each other in the latest-value stream: the newest wins.
-                observation = await asyncio.to_thread(self.detect, frame.image, attitude)
+                observations = await asyncio.to_thread(self.detect, frame.image, attitude)
+                observation = self.choose(observations)
                 done_s = self.now()
                 self.frames += 1
                 self.last_frame_s = float(frame.received_s)
@@ -449,7 +482,7 @@ class _Runner:
         position = _position_of(self.pilot)
         return math.hypot(position[0], position[1]) if position else None
 
-    def result(self, landed: bool, reason: str, airborne: bool) -> LandingResult:
+    def result(self, landed: bool, reason: str, *, flew: bool, airborne: bool) -> LandingResult:
         stats = getattr(self.drone, "stats", None)
         dropped = _dropped(stats)
         return LandingResult(
@@ -467,6 +500,8 @@ class _Runner:
             dropped_packets=dropped,
             max_nav_age_s=self.max_nav_age_s,
             max_frame_age_s=self.max_frame_age_s,
+            flew=flew,
+            marker_id=self.marker_id if self.detections else None,
         )
 
 
@@ -553,6 +588,42 @@ def _position_of(pilot: Any) -> tuple[float, float, float] | None:
     return x, y, z
 
 
+def _heading_offset_m(observation: Any) -> tuple[float, float]:
+    """Where the observed marker is from the drone: (forward, right) metres."""
+    x, y, _ = (float(v) for v in observation.camera_position_m)
+    return world_to_heading(-x, -y, float(observation.yaw_rad))
+
+
+def select_observation(
+    observations: list[Any],
+    *,
+    marker_id: int | None,
+    expected_fr_m: tuple[float, float] | None,
+) -> Any:
+    """The observation to steer on, or None.
+
+    With ``marker_id`` (configured, or locked onto at the first fix) only that marker
+    counts. Without one, quality does not choose: a decoy seen sharper than the landing
+    marker would win. The marker chosen is the one nearest to where the estimate expects
+    it, ``expected_fr_m`` = (forward, right) from the drone; that comparison is in the
+    drone's heading frame because each observation's position is in its own marker's axes,
+    and before the first fix the estimate's axes are the take-off heading, not the
+    marker's. The estimate starts from ``[mission] target_m``, so that is the user's word
+    on which marker is meant.
+    """
+    if marker_id is not None:
+        observations = [o for o in observations if int(o.marker_id) == marker_id]
+    if not observations:
+        return None
+    if marker_id is not None or expected_fr_m is None or len(observations) == 1:
+        return max(observations, key=lambda o: float(getattr(o, "quality", 1.0)))
+    ef, er = expected_fr_m
+    return min(
+        observations,
+        key=lambda o: math.hypot(_heading_offset_m(o)[0] - ef, _heading_offset_m(o)[1] - er),
+    )
+
+
 def pilot_config_from(config: LandingConfig) -> pilot_mod.PilotConfig:
     """The pure pilot's configuration from the landing config."""
     marker = config.marker
@@ -565,7 +636,8 @@ def pilot_config_from(config: LandingConfig) -> pilot_mod.PilotConfig:
 
 
 def make_detector(config: LandingConfig) -> Any:
-    """The marker detector the config describes (camera file, marker id, size, dictionary)."""
+    """The marker detector the config describes (camera file, marker id, size, dictionary,
+    landing pad). Raises ConfigError for a pad the config cannot build."""
     from ardrone_autoland.vision import MarkerDetector
     from ardrone_autoland.vision.camera import CameraModel, load_camera
 
@@ -578,6 +650,7 @@ def make_detector(config: LandingConfig) -> Any:
         marker_size_m=marker.marker_size_m,
         dictionary=marker.dictionary,
         marker_id=None if marker.marker_id < 0 else marker.marker_id,
+        pad=landing_pad(config),
         **vision_kwargs(config),
     )
 
@@ -714,9 +787,11 @@ async def run_landing(
         problem = preflight_problem(first, config)
         if problem is not None:
             runner.event("refused", reason=problem)
-            return runner.result(False, f"refused: {problem}", airborne=False)
+            return runner.result(False, f"refused: {problem}", flew=False, airborne=False)
         if not takeoff:
-            return runner.result(False, "refused: the drone is on the ground", airborne=False)
+            return runner.result(
+                False, "refused: the drone is on the ground", flew=False, airborne=False
+            )
     try:
         if not flying:
             if mission.flat_trim:
@@ -763,10 +838,12 @@ async def run_landing(
         raise
     assert runner.outcome is not None
     landed, reason = runner.outcome
+    still_airborne = airborne
     if landed or airborne:
         # The pilot's touchdown already sent land; an abort lands in place.
         ok = await land_and_wait(drone, mission.land_timeout_s)
         runner.event("on_ground" if ok else "not_confirmed_landed")
+        still_airborne = not ok
         if not ok and landed:
             landed, reason = False, "land command sent but the drone did not report landed"
-    return runner.result(landed, reason, airborne)
+    return runner.result(landed, reason, flew=airborne, airborne=still_airborne)
