@@ -66,3 +66,68 @@ def test_trial_draws_follow_the_issue() -> None:
         assert math.hypot(*trial_position_error(seed)) <= 0.3
     assert trial_scenario(BASE, 7) == trial_scenario(BASE, 7)
     assert trial_scenario(BASE, 7).start_position_m != trial_scenario(BASE, 8).start_position_m
+
+
+def test_bench_summary_and_table() -> None:
+    from ardrone_autoland.cli.bench import format_table, summarize
+
+    def trial(ok: bool, err: float, t: float | None, failure: str | None) -> dict[str, object]:
+        return {
+            "success": ok,
+            "landed": t is not None,
+            "failure": failure,
+            "final_error_m": err,
+            "landing_time_s": t,
+            "phase_time_s": {"center": 2.0},
+            "center_crossings": 1,
+        }
+
+    rows = [
+        trial(True, 0.01, 8.0, None),
+        trial(True, 0.03, 10.0, None),
+        trial(False, 0.08, 9.0, "missed"),
+        trial(False, 0.5, None, "timeout"),
+    ]
+    s = summarize(rows)
+    assert s["trials"] == 4 and s["successes"] == 2 and s["success_rate"] == 0.5
+    # Final error over the landed trials, landing time over the successful ones.
+    assert s["final_error_m"]["mean"] == pytest.approx((0.01 + 0.03 + 0.08) / 3)
+    assert s["final_error_m"]["max"] == pytest.approx(0.08)
+    assert s["landing_time_s"]["mean"] == pytest.approx(9.0)
+    assert s["failures"] == {"missed": 1, "timeout": 1}
+    table = format_table(
+        {**s, "controller": "slicing", "seed": 0, "workers": 1, "wall_time_s": 1.0}
+    )
+    assert "50.0 % (2/4)" in table and "missed: 1" in table
+
+
+@pytest.mark.slow
+def test_bench_cli_writes_a_repeatable_report(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import json
+
+    from click.testing import CliRunner
+
+    from ardrone_autoland.cli.bench import command
+
+    out = tmp_path / "r.json"
+    args = [
+        "--trials",
+        "1",
+        "--seed",
+        "4",
+        "--no-progress",
+        "--max-time-s",
+        "3",
+        "--json",
+        str(out),
+    ]
+    result = CliRunner().invoke(command, args)
+    assert result.exit_code == 0, result.output
+    assert "success rate" in result.output
+    report = json.loads(out.read_text())
+    assert report["trials"] == 1 and report["seed"] == 4 and report["controller"] == "slicing"
+    assert set(report["final_error_m"]) == {"mean", "p95", "max"}
+    assert set(report["landing_time_s"]) == {"mean", "p95"}
+    assert report["scenario"]["video_latency_s"] == pytest.approx(0.1)
+    # 3 s is too short to land: a timeout, reported as such.
+    assert report["failures"] == {"timeout": 1}
