@@ -147,3 +147,67 @@ def test_with_sim_the_known_video_latency_is_used_unless_the_config_sets_it(
     # Without --sim the default stays (a guess for a real drone over Wi-Fi).
     result = CliRunner().invoke(main, ["fly", "--print-config"])
     assert tomllib.loads(result.output)["mission"]["video_latency_s"] == 0.1
+
+
+# ------------------------------------------------------------------------ landing pad
+
+
+def test_landing_pad_options_set_the_config_and_the_simulated_pad_from_it() -> None:
+    from ardrone_autoland.cli.fly import build_config, sim_config_and_scenario
+    from ardrone_autoland.config import landing_pad
+    from ardrone_autoland.sim.scenario import Scenario
+
+    result = CliRunner().invoke(main, ["fly", "--sim", "--landing-pad", "--print-config"])
+    assert result.exit_code == 0, result.output
+    marker = tomllib.loads(result.output)["marker"]
+    # Without --marker-id the pad's main marker is the simulator's.
+    assert marker["pad"] == "ring" and marker["marker_id"] == Scenario().marker_id
+    # One source: the scenario renders the pad the detector is built for.
+    config = build_config(None, None, 23, None, None, pad="ring", pad_first_small_id=300)
+    config, scenario = sim_config_and_scenario(config, Scenario())
+    assert scenario.landing_pad and scenario.marker_id == 23
+    pad = scenario.pad()
+    assert pad is not None and pad == landing_pad(config) and pad.markers[1].marker_id == 300
+    # No pad in the config: none in the simulator either.
+    _, plain = sim_config_and_scenario(build_config(None, None, None, None, None), Scenario())
+    assert not plain.landing_pad
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        # A real drone: the pad's main marker must be named.
+        (["--landing-pad"], "marker.marker_id: a landing pad"),
+        # The simulator has no nested marker to draw.
+        (["--sim", "--nested-pad", "--marker-id", "7"], "cannot render the 'nested' pad"),
+        (["--sim", "--landing-pad", "--marker-id", "105"], "small pad marker"),
+    ],
+)
+def test_a_pad_that_cannot_be_flown_is_a_config_error(args: list[str], message: str) -> None:
+    result = CliRunner().invoke(main, ["fly", *args, "--no-record"])
+    assert result.exit_code == 2, result.output
+    assert message in result.output
+
+
+@pytest.mark.slow
+def test_fly_sim_landing_pad_lands_with_ring_poses_below_the_main_marker_s_reach(
+    tmp_path: Path,
+) -> None:
+    record = tmp_path / "flight"
+    fly = _autoland(
+        "fly", "--sim", "--landing-pad", "--record", str(record), "--log-json", cwd=tmp_path
+    )
+    assert "Traceback" not in fly.stderr, fly.stderr[-3000:]
+    assert fly.returncode == 0, fly.stdout + fly.stderr[-3000:]
+    assert "landed" in fly.stdout and "simulator ground truth" in fly.stdout
+    summary = json.loads((record / "summary.json").read_text())
+    assert summary["on_marker"] is True
+    assert summary["result"]["flew"] is True and summary["result"]["airborne"] is False
+    rows = [json.loads(line) for line in (record / "flight.jsonl").open()]
+    header = rows[0]
+    assert header["scenario"]["landing_pad"] is True
+    assert header["config"]["marker"]["pad"] == "ring"
+    observations = [r["observation"] for r in rows if r["kind"] == "detection"]
+    low = [o for o in observations if o and o["camera_position_m"][2] < 0.25]
+    # Below 0.25 m the 13 cm marker no longer fits the image: the ring alone gives the pose.
+    assert low and all(0 not in o["marker_ids"] for o in low)

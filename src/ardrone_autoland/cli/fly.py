@@ -23,7 +23,13 @@ import click
 import structlog
 
 from ardrone_autoland.cli._logging import configure_logging
-from ardrone_autoland.config import LandingConfig, config_from_dict, dump_config, load_config
+from ardrone_autoland.config import (
+    LandingConfig,
+    config_from_dict,
+    dump_config,
+    load_config,
+)
+from ardrone_autoland.config import landing_pad as pad_from_config
 from ardrone_autoland.errors import ArdroneError, ConfigError, LinkLostError
 
 log = structlog.get_logger(__name__)
@@ -38,9 +44,17 @@ EXIT_INTERRUPTED = 130
 # Closing the client normally takes milliseconds (plus the land burst when airborne).
 DRONE_CLOSE_TIMEOUT_S = 5.0
 
-# Scenario knobs that `fly` sets from its own options, so the simulated marker is the one
-# the detector looks for (and click does not see the same option twice).
-_SHARED_WITH_SCENARIO = {"--marker-id", "--marker-size-m", "--marker-dictionary"}
+# Scenario knobs that `fly` sets from its own options, so the simulated marker (and pad)
+# is the one the detector looks for (and click does not see the same option twice). The
+# pad options are fly's own because they configure the detector for a real drone too.
+_SHARED_WITH_SCENARIO = {
+    "--marker-id",
+    "--marker-size-m",
+    "--marker-dictionary",
+    "--landing-pad",
+    "--pad-small-size-m",
+    "--pad-first-small-id",
+}
 
 
 def _scenario_options(func: Any) -> Any:
@@ -86,6 +100,20 @@ def _parse_target(ctx: click.Context, param: click.Parameter, value: str | None)
 @click.option("--marker-id", type=int, help="land only on this marker id (default: any)")
 @click.option("--marker-size-m", type=float, help="side of the marker's black square, metres")
 @click.option(
+    "--landing-pad",
+    is_flag=True,
+    help="land on the multi-marker pad of `autoland marker --pad` ([marker] pad = ring; with "
+    "--sim the simulator renders it too)",
+)
+@click.option(
+    "--nested-pad",
+    is_flag=True,
+    help="the pad with a marker nested in the main one (`autoland marker --pad --nested`; "
+    "[marker] pad = nested)",
+)
+@click.option("--pad-small-size-m", type=float, help="side of the pad's small markers, metres")
+@click.option("--pad-first-small-id", type=int, help="id of the pad's first small marker")
+@click.option(
     "--target-m",
     callback=_parse_target,
     help="approximate marker position from the take-off point: FORWARD,RIGHT metres",
@@ -110,6 +138,10 @@ def command(
     camera_path: Path | None,
     marker_id: int | None,
     marker_size_m: float | None,
+    landing_pad: bool,
+    nested_pad: bool,
+    pad_small_size_m: float | None,
+    pad_first_small_id: int | None,
     target_m: tuple[float, float] | None,
     record_dir: Path | None,
     no_record: bool,
@@ -118,14 +150,32 @@ def command(
     scenario: Any,
 ) -> None:
     """Take off, find the marker and land on it (Ctrl-C lands, twice cuts the motors)."""
+    pad_kind = "nested" if nested_pad else ("ring" if landing_pad else None)
     try:
-        config = build_config(config_path, camera_path, marker_id, marker_size_m, target_m)
+        config = build_config(
+            config_path,
+            camera_path,
+            marker_id,
+            marker_size_m,
+            target_m,
+            pad=pad_kind,
+            pad_small_size_m=pad_small_size_m,
+            pad_first_small_id=pad_first_small_id,
+        )
+        if sim:
+            config, scenario = sim_config_and_scenario(config, scenario)
+            config = _sim_video_latency(config, config_path, scenario)
+        else:
+            pad_from_config(config)  # a pad without its main marker id: say so before flying
     except ConfigError as exc:
         click.echo(f"config error: {exc}", err=True)
         sys.exit(EXIT_CONFIG)
-    if sim:
-        scenario = _scenario_for(scenario, config)
-        config = _sim_video_latency(config, config_path, scenario)
+    if not sim and not print_config and config.marker.marker_id < 0:
+        click.echo(
+            "warning: no --marker-id: landing on the first marker seen (the one nearest to "
+            "--target-m when several are in view); set it when other markers are around",
+            err=True,
+        )
     if print_config:
         click.echo(dump_config(config), nl=False)
         return
@@ -162,6 +212,10 @@ def build_config(
     marker_id: int | None,
     marker_size_m: float | None,
     target_m: tuple[float, float] | None,
+    *,
+    pad: str | None = None,
+    pad_small_size_m: float | None = None,
+    pad_first_small_id: int | None = None,
 ) -> LandingConfig:
     """The file's config with the command-line options on top (options win)."""
     config = load_config(config_path) if config_path is not None else LandingConfig()
@@ -176,19 +230,47 @@ def build_config(
         overrides.setdefault("marker", {})["marker_size_m"] = marker_size_m
     if target_m is not None:
         overrides.setdefault("mission", {})["target_m"] = list(target_m)
+    # --landing-pad keeps a nested pad the config file asks for.
+    if pad is not None and not (pad == "ring" and config.marker.pad == "nested"):
+        overrides.setdefault("marker", {})["pad"] = pad
+    if pad_small_size_m is not None:
+        overrides.setdefault("marker", {})["pad_small_size_m"] = pad_small_size_m
+    if pad_first_small_id is not None:
+        overrides.setdefault("marker", {})["pad_first_small_id"] = pad_first_small_id
     return config_from_dict(overrides, base=config) if overrides else config
 
 
-def _scenario_for(scenario: Any, config: LandingConfig) -> Any:
-    """The simulated world holds the marker the config lands on."""
+def sim_config_and_scenario(config: LandingConfig, scenario: Any) -> tuple[LandingConfig, Any]:
+    """The simulated world holds the marker (and pad) the config lands on.
+
+    The config is the one source: the scenario takes its marker id, size, dictionary and
+    pad parameters. A pad needs its main marker's id; without ``--marker-id`` that is the
+    simulator's marker. Raises ConfigError when the simulator cannot draw the pad the
+    detector would look for (the nested marker: the Scenario has no knob for it).
+    """
     marker = config.marker
+    if marker.pad != "none" and marker.marker_id < 0:
+        config = config_from_dict({"marker": {"marker_id": scenario.marker_id}}, base=config)
+        marker = config.marker
     changes: dict[str, Any] = {
         "marker_size_m": marker.marker_size_m,
         "marker_dictionary": marker.dictionary,
+        "landing_pad": marker.pad != "none",
+        "pad_small_size_m": marker.pad_small_size_m,
+        "pad_first_small_id": marker.pad_first_small_id,
     }
     if marker.marker_id >= 0:
         changes["marker_id"] = marker.marker_id
-    return dataclasses.replace(scenario, **changes)
+    try:
+        scenario = dataclasses.replace(scenario, **changes)
+    except ValueError as exc:  # the Scenario's own checks (pad ids, decoy on the pad)
+        raise ConfigError("marker", str(exc)) from exc
+    if pad_from_config(config) != scenario.pad():
+        raise ConfigError(
+            "marker.pad",
+            f"the simulator cannot render the {marker.pad!r} pad (only the ring of --landing-pad)",
+        )
+    return config, scenario
 
 
 # Capture-to-receive delay of the fake drone's video over loopback without injected latency
@@ -385,6 +467,8 @@ async def _fly(
                 _echo_result(f"landed in {result.duration_s:.1f} s (distance unknown)")
             else:
                 _echo_result(f"aborted: {result.reason}")
+            if result.airborne:
+                _echo_result("warning: the drone has not reported landed; go and check on it")
             summary.update(
                 outcome="landed" if result.landed else "aborted",
                 on_marker=on_marker,
