@@ -131,3 +131,14 @@ def test_bench_cli_writes_a_repeatable_report(tmp_path) -> None:  # type: ignore
     assert report["scenario"]["video_latency_s"] == pytest.approx(0.1)
     # 3 s is too short to land: a timeout, reported as such.
     assert report["failures"] == {"timeout": 1}
+
+
+@pytest.mark.slow
+def test_a_trial_over_the_landing_pad_lands() -> None:
+    # The harness renders the scenario's own scene, so the pad is flown when asked for,
+    # and its detector knows the same layout.
+    scenario = trial_scenario(Scenario(video_latency_s=0.1, landing_pad=True), 3)
+    config = HarnessConfig(position_error_m=trial_position_error(3), record=True)
+    result = run_trial(scenario, config)
+    assert result.success, result.summary()
+    assert result.final_error_m <= 0.05

@@ -121,27 +121,6 @@ class TrialResult:
         }
 
 
-def _scene(scenario: Scenario) -> Any:
-    from ardrone_autoland.sim.render import MarkerSpec, Scene
-
-    markers = [MarkerSpec(scenario.marker_id, scenario.marker_size_m, scenario.marker_dictionary)]
-    if scenario.second_marker_id is not None:
-        markers.append(
-            MarkerSpec(
-                scenario.second_marker_id,
-                scenario.second_marker_size_m,
-                scenario.marker_dictionary,
-                center_m=scenario.second_marker_position_m,
-            )
-        )
-    occluders: tuple[tuple[float, float, float, float], ...] = ()
-    if scenario.marker_occlusion > 0.0:
-        half = scenario.marker_size_m / 2
-        x_max = -half + scenario.marker_occlusion * scenario.marker_size_m
-        occluders = ((-half - 0.05, -half - 0.05, x_max, half + 0.05),)
-    return Scene(markers=tuple(markers), floor_seed=scenario.seed, occluders_m=occluders)
-
-
 class _Channel:
     """A one-way link with latency, jitter and loss, ordered by arrival time."""
 
@@ -203,7 +182,7 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
     camera = CameraModel.ardrone2_bottom()
     renderer = encoder = decoder = framer = detector = None
     if config.video:
-        renderer = Renderer(camera, _scene(scenario))
+        renderer = Renderer(camera, scenario.scene())
         encoder = PaveVideoSource(
             camera.width_px, camera.height_px, round(scenario.video_fps), scenario.video_gop
         )
@@ -214,6 +193,7 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
             marker_size_m=scenario.marker_size_m,
             dictionary=scenario.marker_dictionary,
             marker_id=scenario.marker_id,
+            pad=scenario.pad(),  # the layout the scene renders, when it renders a pad
         )
 
     pcfg = config.pilot
