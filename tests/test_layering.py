@@ -9,6 +9,20 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "src" / "ardrone_autoland"
 
+# estimation and control: numpy-only pure code, below everything with I/O.
+_NUMERIC_CORE = (
+    "asyncio",
+    "socket",
+    "time",
+    "cv2",
+    "av",
+    "ardrone_autoland.cli",
+    "ardrone_autoland.transport",
+    "ardrone_autoland.drone",
+    "ardrone_autoland.mission",
+    "ardrone_autoland.sim",
+)
+
 # layer -> modules it must never import (prefix match)
 FORBIDDEN: dict[str, tuple[str, ...]] = {
     "protocol": (
@@ -37,30 +51,8 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
         "ardrone_autoland.mission",
         "ardrone_autoland.sim",
     ),
-    "estimation": (
-        "asyncio",
-        "socket",
-        "time",
-        "cv2",
-        "av",
-        "ardrone_autoland.cli",
-        "ardrone_autoland.transport",
-        "ardrone_autoland.drone",
-        "ardrone_autoland.mission",
-        "ardrone_autoland.sim",
-    ),
-    "control": (
-        "asyncio",
-        "socket",
-        "time",
-        "cv2",
-        "av",
-        "ardrone_autoland.cli",
-        "ardrone_autoland.transport",
-        "ardrone_autoland.drone",
-        "ardrone_autoland.mission",
-        "ardrone_autoland.sim",
-    ),
+    "estimation": _NUMERIC_CORE,
+    "control": _NUMERIC_CORE,
     "sim": (
         "ardrone_autoland.transport",
         "ardrone_autoland.drone",
