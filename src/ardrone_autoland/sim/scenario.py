@@ -68,6 +68,11 @@ class Scenario:
     )
     pad_small_size_m: float = _knob(0.02, "with --landing-pad: side of the small markers")
     pad_first_small_id: int = _knob(100, "with --landing-pad: id of the first small marker")
+    pad_nested: bool = _knob(
+        False,
+        "with --landing-pad: also draw the marker nested in the main marker's white cells "
+        "(LandingPad.default(nested=True), autoland marker --pad --nested)",
+    )
 
     # --- physics, sensors, image effects (their modules' parameter sets) -------------
     dynamics: DynamicsParams = field(default_factory=DynamicsParams)
@@ -144,15 +149,19 @@ class Scenario:
         """The landing pad drawn around the marker (None without ``landing_pad``).
 
         The layout the vision side detects: ``LandingPad.default`` with this scenario's
-        marker as the main one, as ``autoland marker --pad`` prints it.
+        marker as the main one, as ``autoland marker --pad [--nested]`` prints it.
         """
         if not self.landing_pad:
             return None
+        # The dictionary matters only to the nested marker: it sits in the main marker's
+        # white cells, which depend on the code.
         return LandingPad.default(
             main_id=self.marker_id,
             main_size_m=self.marker_size_m,
             small_size_m=self.pad_small_size_m,
             first_small_id=self.pad_first_small_id,
+            nested=self.pad_nested,
+            dictionary=self.marker_dictionary,
         )
 
     def scene(self) -> Scene:

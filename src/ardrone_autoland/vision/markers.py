@@ -29,6 +29,7 @@ from ardrone_autoland.vision.pose import (
     CameraPose,
     choose_pose,
     marker_object_points,
+    position_sigma_m,
     project_points,
     refine_pose,
     reprojection_error_px,
@@ -202,6 +203,9 @@ class MarkerObservation:
     :func:`ardrone_autoland.geometry.camera_rotation_world` (eq. 18). ``quality`` is in
     [0, 1]; ``reliable`` is False when the reprojection error or the marker size makes the
     pose doubtful. ``marker_ids`` lists the pad markers that were used.
+    ``position_error_m`` is the predicted bound (three standard deviations, RMS over x, y,
+    z) on the position error for the detector's ``corner_noise_px``: conservative for large
+    markers, whose corners are better than that.
     """
 
     marker_id: int
@@ -217,6 +221,7 @@ class MarkerObservation:
     r_world_cam: FloatArray = field(default_factory=lambda: np.eye(3))
     marker_ids: tuple[int, ...] = ()
     attitude_fixed: bool = False
+    position_error_m: float = math.nan
 
     @property
     def height_m(self) -> float:
@@ -250,6 +255,8 @@ class MarkerDetector:
         min_size_px: float = 20.0,
         corner_refinement_win_px: int = 5,
         corner_refinement: CornerRefinement = "edges",
+        corner_noise_px: float = 0.1,
+        pad_accuracy_m: float = 0.01,
     ) -> None:
         if marker_size_m <= 0:
             raise ValueError("marker_size_m must be positive")
@@ -264,6 +271,13 @@ class MarkerDetector:
         self.max_reprojection_error_px = max_reprojection_error_px
         self.reject_reprojection_error_px = reject_reprojection_error_px
         self.min_size_px = min_size_px
+        # RMS corner error on rendered views of markers of 17 px and more (2.5 px per code
+        # cell of ARUCO_ORIGINAL): <= 0.1 px; below that it grows fast (0.3-0.8 px at 12-14
+        # px), but by then the predicted error is already over the bound for a pad marker.
+        self.corner_noise_px = corner_noise_px
+        # A pad pose resting on small markers alone must be good to this (3 sigma), or it
+        # is not reported: see _detect_pad.
+        self.pad_accuracy_m = pad_accuracy_m
         params = cv2.aruco.DetectorParameters()
         # "none" is OpenCV's default, kept only to measure what refinement buys.
         params.cornerRefinementMethod = (
@@ -362,8 +376,16 @@ class MarkerDetector:
             pose = self._solve(marker_id, obj, corners, camera, attitude_rad, square=True)
             if pose is None:
                 continue
+            bound = self._position_error_m(obj, camera, pose, attitude_rad)
             obs = self._observation(
-                marker_id, corners, pose, camera, image.shape, attitude_rad, (marker_id,)
+                marker_id,
+                corners,
+                pose,
+                camera,
+                image.shape,
+                attitude_rad,
+                (marker_id,),
+                position_error_m=bound,
             )
             if obs is not None:
                 out.append(obs)
@@ -405,6 +427,7 @@ class MarkerDetector:
         attitude_rad: tuple[float, float] | None,
         ids: tuple[int, ...],
         size_px: float | None = None,
+        position_error_m: float = math.nan,
     ) -> MarkerObservation | None:
         err = pose.reprojection_error_px
         if not math.isfinite(err) or err > self.reject_reprojection_error_px:
@@ -445,6 +468,7 @@ class MarkerDetector:
             r_world_cam=pose.r_world_cam,
             marker_ids=ids,
             attitude_fixed=attitude_rad is not None and self.method != "epnp",
+            position_error_m=float(position_error_m),
         )
 
     def _detect_pad(
@@ -509,8 +533,47 @@ class MarkerDetector:
         main_px = project_points(main_obj, camera, pose.r_world_cam, pose.position_m)
         err = reprojection_error_px(obj_all, img_all, camera, pose.r_world_cam, pose.position_m)
         pose = CameraPose(pose.r_world_cam, pose.position_m, err)
+        bound = self._position_error_m(obj_all, camera, pose, attitude_rad)
+        if main.marker_id not in ids and not bound <= self.pad_accuracy_m:
+            # Small markers alone far away: a 2 cm marker is 14 px at 1 m, where its height
+            # is off by 1.5-2 cm with the attitude and its position by 10-30 cm without
+            # (rendered views); fused, such a fix jumps the estimate. The bound follows
+            # from the corners' pixel spread, so the same rule keeps the ring at 0.2-0.25 m
+            # (markers of 55-70 px, bound under 1 cm) and the nested marker below that.
+            log.debug(
+                "pad_pose_too_uncertain",
+                marker_ids=ids,
+                position_error_m=bound,
+                size_px=max(sizes),
+            )
+            return None
         # Size: the largest marker seen, since that limits the corner precision.
         size_px = max(polygon_size_px(c) for c in imgs)
         return self._observation(
-            main.marker_id, main_px, pose, camera, shape, attitude_rad, tuple(ids), size_px
+            main.marker_id,
+            main_px,
+            pose,
+            camera,
+            shape,
+            attitude_rad,
+            tuple(ids),
+            size_px,
+            position_error_m=bound,
         )
+
+    def _position_error_m(
+        self,
+        obj: FloatArray,
+        camera: CameraModel,
+        pose: CameraPose,
+        attitude_rad: tuple[float, float] | None,
+    ) -> float:
+        """Three standard deviations of the position from these corners: the corner noise
+        is the larger of ``corner_noise_px`` and what the fit's residuals show."""
+        err = pose.reprojection_error_px
+        noise_px = max(self.corner_noise_px, err if math.isfinite(err) else math.inf)
+        fixed = attitude_rad is not None and self.method != "epnp"
+        sigma = position_sigma_m(
+            obj, camera, pose.r_world_cam, pose.position_m, noise_px, attitude_fixed=fixed
+        )
+        return 3.0 * sigma

@@ -333,3 +333,45 @@ def solve_with_attitude(
     centre = np.array([params[0], params[1], params[2]])
     err = reprojection_error_px(obj, image_points, camera, r_world_cam, centre)
     return CameraPose(r_world_cam, centre, err)
+
+
+def position_sigma_m(
+    object_points: FloatArray,
+    camera: CameraModel,
+    r_world_cam: FloatArray,
+    position_m: FloatArray,
+    corner_noise_px: float,
+    *,
+    attitude_fixed: bool,
+) -> float:
+    """Predicted standard deviation (m, RMS over x, y, z) of the camera position solved from
+    these points, for independent image noise of ``corner_noise_px`` on each coordinate.
+
+    First-order propagation, ``sigma^2 (J^T J)^-1``, with J the Jacobian of the projected
+    points with respect to the solved parameters: the camera position and yaw when the
+    attitude is fixed, position and all three rotation angles otherwise. It is what makes a
+    small marker's pose poor: the height goes with the marker's pixel size squared and,
+    without the attitude, the tilt (and with it the lateral position, ``height x tilt``)
+    is barely constrained by four corners a few pixels apart.
+    """
+    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 3)
+    r0 = np.asarray(r_world_cam, dtype=np.float64)
+    c0 = np.asarray(position_m, dtype=np.float64).reshape(3)
+    axes = [np.array([0.0, 0.0, 1.0])] if attitude_fixed else list(np.eye(3))
+    base = project_points(obj, camera, r0, c0).ravel()
+    step = 1e-6
+    cols = []
+    for i in range(3):
+        dc = np.zeros(3)
+        dc[i] = step
+        cols.append((project_points(obj, camera, r0, c0 + dc).ravel() - base) / step)
+    for axis in axes:
+        # A small rotation of the camera about a world axis (yaw: about the marker's z).
+        dr, _ = cv2.Rodrigues(axis * step)
+        cols.append((project_points(obj, camera, dr @ r0, c0).ravel() - base) / step)
+    jac = np.column_stack(cols)
+    jtj = jac.T @ jac
+    if not np.all(np.isfinite(jtj)) or np.linalg.cond(jtj) > 1e15:
+        return math.inf
+    cov = corner_noise_px**2 * np.linalg.inv(jtj)
+    return float(math.sqrt(max(0.0, float(np.trace(cov[:3, :3])))))
