@@ -204,8 +204,8 @@ class MarkerObservation:
     [0, 1]; ``reliable`` is False when the reprojection error or the marker size makes the
     pose doubtful. ``marker_ids`` lists the pad markers that were used.
     ``position_error_m`` is the predicted bound (three standard deviations, RMS over x, y,
-    z) on the position error for the detector's ``corner_noise_px``: conservative for large
-    markers, whose corners are better than that.
+    z) on the position error, from the corners' geometry and
+    :meth:`MarkerDetector.corner_noise_for_px`.
     """
 
     marker_id: int
@@ -256,6 +256,7 @@ class MarkerDetector:
         corner_refinement_win_px: int = 5,
         corner_refinement: CornerRefinement = "edges",
         corner_noise_px: float = 0.1,
+        corner_noise_cell_px: float = 2.5,
         pad_accuracy_m: float = 0.01,
     ) -> None:
         if marker_size_m <= 0:
@@ -271,10 +272,10 @@ class MarkerDetector:
         self.max_reprojection_error_px = max_reprojection_error_px
         self.reject_reprojection_error_px = reject_reprojection_error_px
         self.min_size_px = min_size_px
-        # RMS corner error on rendered views of markers of 17 px and more (2.5 px per code
-        # cell of ARUCO_ORIGINAL): <= 0.1 px; below that it grows fast (0.3-0.8 px at 12-14
-        # px), but by then the predicted error is already over the bound for a pad marker.
+        # Corner noise model (see corner_noise_for_px): corner_noise_px at
+        # corner_noise_cell_px pixels per code cell, growing as the cube of 1 / cell size.
         self.corner_noise_px = corner_noise_px
+        self.corner_noise_cell_px = corner_noise_cell_px
         # A pad pose resting on small markers alone must be good to this (3 sigma), or it
         # is not reported: see _detect_pad.
         self.pad_accuracy_m = pad_accuracy_m
@@ -301,6 +302,21 @@ class MarkerDetector:
         self._aruco = cv2.aruco.ArucoDetector(aruco_dict, params)
         self._previous: dict[int, FloatArray] = {}
         self._scaled: dict[tuple[int, int], CameraModel] = {}
+
+    def corner_noise_for_px(self, size_px: float) -> float:
+        """Expected corner error (px, each coordinate) of a marker ``size_px`` wide.
+
+        Measured on the fake drone's renders (noise, motion blur) as the spread of pose
+        errors over the predicted spread for 1 px: about 0.01 px at 40-70 px, 0.05 px at
+        23 px, 0.1 px at 17 px and 0.3-0.8 px at 12-14 px (ARUCO_ORIGINAL, 7 cells). Below
+        about 2.5 px per cell the blur mixes the black border with the code cells next to
+        it and the edges drift; the cube of 1 / cell size follows that (0.007, 0.04, 0.1,
+        0.2-0.3 px), with a floor of a fifth of ``corner_noise_px`` for large markers,
+        whose real-camera corners are worse than the renderer's.
+        """
+        cell_px = max(size_px, 1e-9) / self._cells
+        scaled = self.corner_noise_px * (self.corner_noise_cell_px / cell_px) ** 3
+        return max(self.corner_noise_px / 5.0, scaled)
 
     def reset(self) -> None:
         """Forget the previous poses (used only to resolve the planar ambiguity)."""
@@ -376,7 +392,7 @@ class MarkerDetector:
             pose = self._solve(marker_id, obj, corners, camera, attitude_rad, square=True)
             if pose is None:
                 continue
-            bound = self._position_error_m(obj, camera, pose, attitude_rad)
+            bound = self._position_error_m(obj, corners, camera, pose, attitude_rad)
             obs = self._observation(
                 marker_id,
                 corners,
@@ -513,6 +529,11 @@ class MarkerDetector:
         sizes = [polygon_size_px(c) for c in imgs]
         big_enough = 1.5 * self.min_size_px
         keep = [i for i, sz in enumerate(sizes) if sz >= big_enough or sz == max(sizes)]
+        if self.pad.main.marker_id not in ids:
+            # Without the main marker, the small ones' spread is what fixes the scale and
+            # the tilt: at 1 m four 14 px markers give the height to 1 mm with the
+            # attitude, the largest alone to 1.5-2 cm (rendered views, main marker hidden).
+            keep = list(range(len(ids)))
         objs = [objs[i] for i in keep]
         imgs = [imgs[i] for i in keep]
         ids = [ids[i] for i in keep]
@@ -533,7 +554,7 @@ class MarkerDetector:
         main_px = project_points(main_obj, camera, pose.r_world_cam, pose.position_m)
         err = reprojection_error_px(obj_all, img_all, camera, pose.r_world_cam, pose.position_m)
         pose = CameraPose(pose.r_world_cam, pose.position_m, err)
-        bound = self._position_error_m(obj_all, camera, pose, attitude_rad)
+        bound = self._position_error_m(obj_all, img_all, camera, pose, attitude_rad)
         if main.marker_id not in ids and not bound <= self.pad_accuracy_m:
             # Small markers alone far away: a 2 cm marker is 14 px at 1 m, where its height
             # is off by 1.5-2 cm with the attitude and its position by 10-30 cm without
@@ -564,16 +585,26 @@ class MarkerDetector:
     def _position_error_m(
         self,
         obj: FloatArray,
+        img: FloatArray,
         camera: CameraModel,
         pose: CameraPose,
         attitude_rad: tuple[float, float] | None,
     ) -> float:
-        """Three standard deviations of the position from these corners: the corner noise
-        is the larger of ``corner_noise_px`` and what the fit's residuals show."""
+        """Three standard deviations of the position from these corners (groups of four,
+        one per marker): each marker's corner noise from its pixel size
+        (:meth:`corner_noise_for_px`), or what the fit's residuals show if that is more."""
         err = pose.reprojection_error_px
-        noise_px = max(self.corner_noise_px, err if math.isfinite(err) else math.inf)
+        if not math.isfinite(err):
+            return math.inf
+        quads = np.asarray(img, dtype=np.float64).reshape(-1, 4, 2)
+        noise = [max(self.corner_noise_for_px(polygon_size_px(q)), err) for q in quads]
         fixed = attitude_rad is not None and self.method != "epnp"
         sigma = position_sigma_m(
-            obj, camera, pose.r_world_cam, pose.position_m, noise_px, attitude_fixed=fixed
+            obj,
+            camera,
+            pose.r_world_cam,
+            pose.position_m,
+            np.repeat(noise, 4),
+            attitude_fixed=fixed,
         )
         return 3.0 * sigma

@@ -340,12 +340,13 @@ def position_sigma_m(
     camera: CameraModel,
     r_world_cam: FloatArray,
     position_m: FloatArray,
-    corner_noise_px: float,
+    corner_noise_px: float | ArrayLike,
     *,
     attitude_fixed: bool,
 ) -> float:
     """Predicted standard deviation (m, RMS over x, y, z) of the camera position solved from
-    these points, for independent image noise of ``corner_noise_px`` on each coordinate.
+    these points, for independent image noise of ``corner_noise_px`` on each coordinate
+    (one value, or one per point: the corners of a smaller marker are worse).
 
     First-order propagation, ``sigma^2 (J^T J)^-1``, with J the Jacobian of the projected
     points with respect to the solved parameters: the camera position and yaw when the
@@ -369,9 +370,13 @@ def position_sigma_m(
         # A small rotation of the camera about a world axis (yaw: about the marker's z).
         dr, _ = cv2.Rodrigues(axis * step)
         cols.append((project_points(obj, camera, dr @ r0, c0).ravel() - base) / step)
-    jac = np.column_stack(cols)
+    noise = np.broadcast_to(np.asarray(corner_noise_px, dtype=np.float64), (len(obj),))
+    if not np.all(noise > 0.0):
+        raise ValueError("corner_noise_px must be positive")
+    # Whitened Jacobian: each point's rows divided by its noise (u and v alike).
+    jac = np.column_stack(cols) / np.repeat(noise, 2)[:, None]
     jtj = jac.T @ jac
     if not np.all(np.isfinite(jtj)) or np.linalg.cond(jtj) > 1e15:
         return math.inf
-    cov = corner_noise_px**2 * np.linalg.inv(jtj)
+    cov = np.linalg.inv(jtj)
     return float(math.sqrt(max(0.0, float(np.trace(cov[:3, :3])))))
