@@ -314,10 +314,16 @@ def bounded_ou_step(
     return _clip(ou_step(value, std, tau_s, dt_s, rng), -bound, bound)
 
 
+_HOVER_SWITCH = {CtrlState.FLYING, CtrlState.HOVERING}
+
+
 def _set_state(state: SimState, ctrl_state: CtrlState, now_s: float) -> SimState:
     if ctrl_state is state.ctrl_state:
         return state
-    log.debug("sim_ctrl_state", old=state.ctrl_state.name, new=ctrl_state.name, time_s=now_s)
+    # FLYING <-> HOVERING follows the PCMD hover flag, i.e. every motion-slicing slot: not
+    # worth a log line (it flooded debug logs); the other switches (take-off, landing) are.
+    if {state.ctrl_state, ctrl_state} != _HOVER_SWITCH:
+        log.debug("sim_ctrl_state", old=state.ctrl_state.name, new=ctrl_state.name, time_s=now_s)
     return replace(state, ctrl_state=ctrl_state, state_since_s=now_s)
 
 

@@ -52,6 +52,13 @@ def strip_sei(payload: bytes) -> bytes:
     return b"".join(n for n in split_nal_units(payload) if _nal_type(n) != 6)
 
 
+def _frame_rate(fps: float) -> Fraction:
+    """``fps`` as the rational libav needs (30 -> 30/1, 29.97 -> 2997/100, 12.5 -> 25/2)."""
+    if not fps > 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    return Fraction(fps).limit_denominator(1001)
+
+
 class H264Encoder:
     """libx264 in the 2.0's configuration: ``encode(image) -> [(payload, is_idr), ...]``.
 
@@ -66,7 +73,7 @@ class H264Encoder:
         self,
         width: int = 640,
         height: int = 360,
-        fps: int = 30,
+        fps: float = 30,
         gop: int = 15,
         *,
         bitrate_kbps: int | None = None,
@@ -74,6 +81,8 @@ class H264Encoder:
     ) -> None:
         self.width = width
         self.height = height
+        # A Scenario's video_fps is a float (29.97 too): libav wants a rational rate.
+        self.rate = _frame_rate(fps)
         self.fps = fps
         self.gop = gop
         self._pts = 0
@@ -83,8 +92,8 @@ class H264Encoder:
         codec.width = width
         codec.height = height
         codec.pix_fmt = "yuv420p"
-        codec.time_base = Fraction(1, fps)
-        codec.framerate = Fraction(fps, 1)
+        codec.time_base = 1 / self.rate
+        codec.framerate = self.rate
         codec.gop_size = gop
         codec.max_b_frames = 0
         # One thread: x264's sliced threads would cut each frame into several slices,
@@ -121,7 +130,7 @@ class H264Encoder:
         frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24")
         frame = frame.reformat(format="yuv420p")
         frame.pts = self._pts
-        frame.time_base = Fraction(1, self.fps)
+        frame.time_base = 1 / self.rate
         if self._force_idr:
             frame.pict_type = av.video.frame.PictureType.I
             self._force_idr = False
@@ -152,7 +161,7 @@ class PaveVideoSource:
         self,
         width: int = 640,
         height: int = 360,
-        fps: int = 30,
+        fps: float = 30,
         gop: int = 15,
         *,
         first_frame_number: int = 0,
@@ -175,7 +184,7 @@ class PaveVideoSource:
             ts = (
                 timestamp_ms
                 if timestamp_ms is not None
-                else (self.frame_number - self._first) * 1000 // self.fps
+                else int((self.frame_number - self._first) * 1000 / self.fps)
             )
             sps, pps = h264_parameter_set_sizes(payload) if is_idr else (0, 0)
             out.append(
