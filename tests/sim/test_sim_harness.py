@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
 from ardrone_autoland.control import Phase
 from ardrone_autoland.sim.harness import (
     HarnessConfig,
+    TrialResult,
     run_trial,
     trial_position_error,
     trial_scenario,
@@ -142,3 +144,109 @@ def test_a_trial_over_the_landing_pad_lands() -> None:
     result = run_trial(scenario, config)
     assert result.success, result.summary()
     assert result.final_error_m <= 0.05
+
+
+# --- the scenario's wire faults, applied as the fake drone applies them ----------------
+
+FAULT_BASE = trial_scenario(BASE, 3)
+SHORT = HarnessConfig(position_error_m=trial_position_error(3), max_time_s=3.0)
+
+
+@pytest.fixture(scope="module")
+def clean() -> TrialResult:
+    return run_trial(FAULT_BASE, SHORT)
+
+
+def test_fault_free_trial_counts_no_faults(clean: TrialResult) -> None:
+    result = clean
+    assert set(result.faults.values()) == {0}
+    assert "video_disconnects" in result.summary()["faults"]
+    # 30 fps for 3 s, less the latency still in flight at the end.
+    assert result.frames >= 80
+
+
+@pytest.mark.slow
+def test_video_stalls_cut_the_frames_and_the_pilot_still_sees_the_marker(
+    clean: TrialResult,
+) -> None:
+    stalled = run_trial(replace(FAULT_BASE, video_stall_rate_hz=1.0, video_stall_s=0.5), SHORT)
+    f = stalled.faults
+    assert f["video_frames_stalled"] >= 10
+    assert stalled.frames <= clean.frames - f["video_frames_stalled"] + 2
+    assert stalled.frames_with_marker > 20  # it recovers after each stall
+
+
+@pytest.mark.slow
+def test_video_disconnects_lose_frames_and_reconnect_to_a_fresh_idr(clean: TrialResult) -> None:
+    dropped = run_trial(replace(FAULT_BASE, video_disconnect_rate_hz=1.0), SHORT)
+    f = dropped.faults
+    assert f["video_disconnects"] >= 1
+    # Each drop loses the frames in flight plus the 0.1 s reconnect (3 frames at 30 fps).
+    assert dropped.frames <= clean.frames - 3 * f["video_disconnects"]
+    # The new connection starts with an IDR, so decoding resumes at once.
+    assert f["video_frames_skipped"] == 0
+    assert dropped.frames_with_marker > 40
+
+
+@pytest.mark.slow
+def test_corrupted_video_bytes_go_through_resync_and_decoder_recovery(clean: TrialResult) -> None:
+    result = run_trial(replace(FAULT_BASE, video_corruption=0.3), SHORT)
+    f = result.faults
+    assert f["video_bytes_corrupted"] >= 10
+    assert result.frames < clean.frames or result.frames_with_marker < clean.frames_with_marker
+    assert result.frames_with_marker > 20
+
+
+def test_navdata_corruption_duplication_and_reordering_are_dropped_like_the_client() -> None:
+    sc = replace(FAULT_BASE, navdata_corruption=0.3, navdata_duplication=0.2, navdata_reorder=0.2)
+    result = run_trial(sc, replace(SHORT, video=False, max_time_s=2.0))
+    f = result.faults
+    assert f["navdata_corrupted"] >= 3 and f["navdata_duplicated"] >= 2
+    # A flipped byte fails the checksum (or another rule): never fused.
+    assert f["navdata_dropped_invalid"] >= f["navdata_corrupted"] - 1
+    # Duplicates and the held-back packet of a reorder arrive with an old sequence.
+    assert f["navdata_dropped_old"] >= f["navdata_duplicated"]
+    assert result.abort_reason is None  # the link stays up
+
+
+def test_fault_pattern_repeats_for_a_seed() -> None:
+    sc = replace(FAULT_BASE, navdata_corruption=0.5, navdata_duplication=0.5, navdata_loss=0.3)
+    cfg = replace(SHORT, video=False, max_time_s=2.0)
+    faults = run_trial(sc, cfg).faults
+    assert faults == run_trial(sc, cfg).faults
+    others = [run_trial(replace(sc, seed=sc.seed + k), cfg).faults for k in (1, 2, 3)]
+    assert any(o != faults for o in others)
+
+
+# --- small fixes in the simulator ------------------------------------------------------
+
+
+@pytest.mark.parametrize("fps", [30.0, 29.97, 12.5, 15])
+def test_encoder_accepts_a_float_frame_rate(fps: float) -> None:
+    import numpy as np
+
+    from ardrone_autoland.sim.encoder import PaveVideoSource
+
+    source = PaveVideoSource(64, 48, fps, 15)
+    frames = [source.encode(np.zeros((48, 64, 3), np.uint8)) for _ in range(3)]
+    assert [len(f) for f in frames] == [1, 1, 1]
+    assert abs(float(source.encoder.rate) - fps) < 1e-3
+    # Default timestamps follow the real rate: frame 2 at 2000 / fps ms.
+    assert source.encode(np.zeros((48, 64, 3), np.uint8), timestamp_ms=None)
+
+
+def test_hover_flying_switches_are_not_logged() -> None:
+    from structlog.testing import capture_logs
+
+    from ardrone_autoland.protocol.navdata import CtrlState
+    from ardrone_autoland.sim import dynamics
+
+    state = dynamics.SimState.hovering((0.0, 0.0, 1.0), 0.0)
+    with capture_logs() as logs:
+        for i in range(10):
+            state = dynamics._set_state(
+                state, CtrlState.FLYING if i % 2 == 0 else CtrlState.HOVERING, i * 0.1
+            )
+        state = dynamics._set_state(state, CtrlState.TRANS_LANDING, 1.0)
+    events = [e for e in logs if e["event"] == "sim_ctrl_state"]
+    assert [e["new"] for e in events] == ["TRANS_LANDING"]

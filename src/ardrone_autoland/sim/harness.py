@@ -12,6 +12,17 @@ Everything that crosses a socket in ``autoland fly --sim`` crosses a codec here 
   MarkerDetector.detect -> observe_marker`` at the frame's capture time, delivered after
   the scenario's video latency plus the ground station's processing time.
 
+The scenario's wire faults are applied as the fake drone applies them, with the same
+per-packet draws from the same seeded generators (``Scenario.rng("navdata")`` /
+``("video")``, one draw per knob in the fake drone's order): navdata loss, corruption
+(one flipped byte: the parser's checksum drops it), duplication, reordering, latency and
+jitter (stale sequence numbers are dropped, as the client does); video stalls (no frames
+for ``video_stall_s``), disconnects (the frames in flight are lost, the client reconnects
+after ``VIDEO_RECONNECT_S`` to a fresh encoder and waits for its IDR, with a new framer and
+a reset decoder), corrupted bytes (through the PaVE framer's resync and the decoder's
+error recovery), latency and jitter (in order: TCP). So ``autoland bench`` and
+``autoland fly --sim`` see the same faults for the same scenario.
+
 Time is virtual: a fixed physics step (the scenario's ``physics_rate_hz``), navdata at the
 demo rate, frames at ``video_fps``, commands every ``1 / control_rate_hz``. All randomness
 comes from the scenario's seeded generators, so a trial repeats exactly.
@@ -21,6 +32,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from collections import deque
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -38,6 +50,7 @@ from ardrone_autoland.control.pilot import (
     observe_navdata,
     tick,
 )
+from ardrone_autoland.errors import ProtocolError
 from ardrone_autoland.estimation import estimate_at
 from ardrone_autoland.geometry import camera_tilt_from_navdata
 from ardrone_autoland.protocol import at
@@ -50,6 +63,9 @@ from ardrone_autoland.sim.scenario import Scenario
 
 log = structlog.get_logger(__name__)
 
+# The client's first reconnect delay after a dropped video connection
+# (transport.video.VideoChannel reconnect_min_s, Drone(video_reconnect_min_s=0.1)).
+VIDEO_RECONNECT_S = 0.1
 SUCCESS_RADIUS_M = 0.05  # the issue's success criterion: camera centre within 5 cm
 UPRIGHT_TILT_RAD = 0.5  # landed tilted more than this (~30 deg) is a crash
 
@@ -103,6 +119,8 @@ class TrialResult:
     # centring: the oscillation of the paper's Fig. 18.
     center_crossings: int = 0
     trace: tuple[TraceSample, ...] = ()
+    # What the wire faults did (FaultStats fields): all zero in a fault-free scenario.
+    faults: dict[str, int] = field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -118,7 +136,143 @@ class TrialResult:
             "frames_with_marker": self.frames_with_marker,
             "phase_time_s": dict(self.phase_time_s),
             "center_crossings": self.center_crossings,
+            "faults": dict(self.faults),
         }
+
+
+@dataclass(slots=True)
+class FaultStats:
+    """Counts of the wire faults a trial saw (the fake drone's ``ServerStats`` names)."""
+
+    navdata_lost: int = 0
+    navdata_corrupted: int = 0
+    navdata_duplicated: int = 0
+    navdata_reordered: int = 0
+    navdata_dropped_invalid: int = 0  # the client's drops: failed to parse
+    navdata_dropped_old: int = 0  # the client's drops: sequence not newer
+    video_frames_stalled: int = 0
+    video_disconnects: int = 0
+    video_bytes_corrupted: int = 0
+    video_frames_skipped: int = 0  # the client's: not decodable before a connection's IDR
+
+    def as_dict(self) -> dict[str, int]:
+        return {name: getattr(self, name) for name in self.__slots__}
+
+
+def _flip_byte(data: bytes, rng: np.random.Generator) -> bytes:
+    buf = bytearray(data)
+    buf[int(rng.integers(0, len(buf)))] ^= int(rng.integers(1, 256))
+    return bytes(buf)
+
+
+class _NavdataLink:
+    """The fake drone's navdata faults (``FakeDrone._emit_navdata``), in virtual time."""
+
+    def __init__(self, scenario: Scenario, stats: FaultStats) -> None:
+        self.sc, self.stats = scenario, stats
+        self.rng = scenario.rng("navdata")
+        self._held: bytes | None = None
+        self._heap: list[tuple[float, int, bytes]] = []
+        self._n = 0
+
+    def send(self, now_s: float, packet: bytes) -> None:
+        sc, rng = self.sc, self.rng
+        # The same draws, in the same order, as the fake drone: the same fault pattern.
+        u_loss, u_corrupt, u_dup, u_reorder, u_jitter = rng.random(5)
+        corrupt_at = int(rng.integers(0, len(packet)))
+        corrupt_xor = int(rng.integers(1, 256))
+        if u_loss < sc.navdata_loss:
+            self.stats.navdata_lost += 1
+            return
+        if u_corrupt < sc.navdata_corruption:
+            buf = bytearray(packet)
+            buf[corrupt_at] ^= corrupt_xor
+            packet = bytes(buf)
+            self.stats.navdata_corrupted += 1
+        out = [packet]
+        if u_dup < sc.navdata_duplication:
+            out.append(packet)
+            self.stats.navdata_duplicated += 1
+        if self._held is not None:
+            out.append(self._held)
+            self._held = None
+        elif u_reorder < sc.navdata_reorder:
+            self._held = packet
+            self.stats.navdata_reordered += 1
+            out = out[1:]
+        due = now_s + sc.navdata_latency_s + sc.navdata_jitter_s * float(u_jitter)
+        for datagram in out:
+            self._n += 1
+            heapq.heappush(self._heap, (due, self._n, datagram))
+
+    def due(self, now_s: float) -> list[tuple[float, bytes]]:
+        out = []
+        while self._heap and self._heap[0][0] <= now_s + 1e-12:
+            t, _, item = heapq.heappop(self._heap)
+            out.append((t, item))
+        return out
+
+
+class _VideoLink:
+    """The fake drone's video faults (``FakeDrone._video_stream``) and the client's
+    reconnect, in virtual time. Frames stay in order (TCP)."""
+
+    def __init__(self, scenario: Scenario, stats: FaultStats, extra_s: float) -> None:
+        self.sc, self.stats, self.extra_s = scenario, stats, extra_s
+        self.rng = scenario.rng("video")
+        self.period_s = 1.0 / scenario.video_fps
+        self.connection = 1
+        self.connected = True
+        self.reconnect_s = 0.0
+        self.stall_until_s = -1.0
+        self._queue: deque[tuple[float, float, int, bytes]] = deque()
+        self._last_due_s = 0.0
+        self._u = (1.0, 0.0)  # this frame's corruption and jitter draws
+
+    def frame_due(self, now_s: float) -> bool:
+        """Whether the drone sends a frame now (False: stalled or disconnected)."""
+        sc = self.sc
+        if not self.connected:
+            if now_s < self.reconnect_s:
+                return False  # the server's video loop is gone: nothing is drawn
+            self.connected = True
+            self.connection += 1
+        u_stall, u_drop, u_corrupt, u_jitter = self.rng.random(4)
+        self._u = (float(u_corrupt), float(u_jitter))
+        if now_s < self.stall_until_s:
+            self.stats.video_frames_stalled += 1
+            return False
+        if sc.video_stall_rate_hz > 0.0 and u_stall < sc.video_stall_rate_hz * self.period_s:
+            self.stall_until_s = now_s + sc.video_stall_s
+            self.stats.video_frames_stalled += 1
+            return False
+        if (
+            sc.video_disconnect_rate_hz > 0.0
+            and u_drop < sc.video_disconnect_rate_hz * self.period_s
+        ):
+            self.stats.video_disconnects += 1
+            self.connected = False
+            self.reconnect_s = now_s + VIDEO_RECONNECT_S
+            self._queue.clear()  # in flight on the dropped connection: lost
+            return False
+        return True
+
+    def send(self, now_s: float, data: bytes) -> None:
+        """The encoded bytes of the frame :meth:`frame_due` allowed."""
+        u_corrupt, u_jitter = self._u
+        if data and u_corrupt < self.sc.video_corruption:
+            data = _flip_byte(data, self.rng)
+            self.stats.video_bytes_corrupted += 1
+        delay = self.sc.video_latency_s + self.sc.video_jitter_s * u_jitter + self.extra_s
+        due = max(self._last_due_s, now_s + delay)
+        self._last_due_s = due
+        self._queue.append((due, now_s, self.connection, data))
+
+    def due(self, now_s: float) -> list[tuple[float, float, int, bytes]]:
+        out = []
+        while self._queue and self._queue[0][0] <= now_s + 1e-12:
+            out.append(self._queue.popleft())
+        return out
 
 
 class _Channel:
@@ -169,22 +323,17 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
     at_link = _Channel(
         scenario.at_latency_s, scenario.at_jitter_s, scenario.at_loss, scenario.rng("at")
     )
-    nav_link = _Channel(
-        scenario.navdata_latency_s,
-        scenario.navdata_jitter_s,
-        scenario.navdata_loss,
-        scenario.rng("navdata"),
-    )
-    video_link = _Channel(
-        scenario.video_latency_s, scenario.video_jitter_s, 0.0, scenario.rng("video")
-    )
+    faults = FaultStats()
+    nav_link = _NavdataLink(scenario, faults)
+    video_link = _VideoLink(scenario, faults, config.processing_latency_s)
+    last_nav_seq: int | None = None
 
     camera = CameraModel.ardrone2_bottom()
     renderer = encoder = decoder = framer = detector = None
     if config.video:
         renderer = Renderer(camera, scenario.scene())
         encoder = PaveVideoSource(
-            camera.width_px, camera.height_px, round(scenario.video_fps), scenario.video_gop
+            camera.width_px, camera.height_px, scenario.video_fps, scenario.video_gop
         )
         decoder = H264Decoder()
         framer = PaveFramer()
@@ -195,6 +344,9 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
             marker_id=scenario.marker_id,
             pad=scenario.pad(),  # the layout the scene renders, when it renders a pad
         )
+
+    encoder_connection = rx_connection = 1
+    need_idr = True
 
     pcfg = config.pilot
     guess = (start[0] + config.position_error_m[0], start[1] + config.position_error_m[1], start[2])
@@ -239,29 +391,57 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
             nav_link.send(now, data)
         if config.video and now >= next_frame - 1e-12:
             next_frame += frame_period
-            assert renderer is not None and encoder is not None and framer is not None
-            r_wc = bottom_camera_rotation_world(truth.yaw_rad, truth.theta_rad, truth.phi_rad)
-            image = renderer.render(truth.position_m, r_wc)
-            for blob in encoder.encode(image, timestamp_ms=int(now * 1000)):
-                for frame in framer.feed(blob):
-                    video_link.send(now, (now, frame), extra_s=config.processing_latency_s)
+            assert renderer is not None and encoder is not None
+            if video_link.frame_due(now):
+                if video_link.connection != encoder_connection:
+                    # A new connection gets a fresh encoder: its first frame is an IDR.
+                    encoder = PaveVideoSource(
+                        camera.width_px, camera.height_px, scenario.video_fps, scenario.video_gop
+                    )
+                    encoder_connection = video_link.connection
+                r_wc = bottom_camera_rotation_world(truth.yaw_rad, truth.theta_rad, truth.phi_rad)
+                image = renderer.render(truth.position_m, r_wc)
+                data = b"".join(encoder.encode(image, timestamp_ms=int(now * 1000)))
+                video_link.send(now, data)
 
         # --- the ground station's side: receive, fuse, decide, send ------------------
         for t_arr, data in nav_link.due(now):
-            packet = nd.parse_navdata(data)
+            # What the client's navdata channel does: drop what fails to parse, and
+            # late or duplicated datagrams (sequence not newer, modulo 2**32).
+            try:
+                packet = nd.parse_navdata(data)
+            except ProtocolError:
+                faults.navdata_dropped_invalid += 1
+                continue
+            if last_nav_seq is not None and not 0 < (packet.sequence - last_nav_seq) % (1 << 32) < (
+                1 << 31
+            ):
+                faults.navdata_dropped_old += 1
+                continue
+            last_nav_seq = packet.sequence
             reading_in = nav_reading_from_navdata(packet, t_arr)
             if reading_in is not None:
                 pilot = observe_navdata(pilot, reading_in, pcfg)
                 readings.append(reading_in)
                 if len(readings) > 64:
                     del readings[:32]
-        for t_arr, (capture, frame) in video_link.due(now):
-            assert decoder is not None and detector is not None
-            for image in decoder.decode(frame):
-                capture_s = capture if assumed is None else t_arr - assumed
-                attitude = _attitude_at(readings, capture_s)
-                found = detector.detect(image, attitude_rad=attitude)
-                pilot = observe_marker(pilot, found[0] if found else None, capture_s, pcfg)
+        for t_arr, capture, connection, chunk in video_link.due(now):
+            assert decoder is not None and detector is not None and framer is not None
+            if connection != rx_connection:
+                # The client's reconnect: fresh framer, nothing decoded before an IDR.
+                framer, need_idr, rx_connection = PaveFramer(), True, connection
+                decoder.reset()
+            for frame in framer.feed(chunk):
+                if need_idr:
+                    if not frame.is_idr:
+                        faults.video_frames_skipped += 1
+                        continue
+                    need_idr = False
+                for image in decoder.decode(frame):
+                    capture_s = capture if assumed is None else t_arr - assumed
+                    attitude = _attitude_at(readings, capture_s)
+                    found = detector.detect(image, attitude_rad=attitude)
+                    pilot = observe_marker(pilot, found[0] if found else None, capture_s, pcfg)
         if now >= next_ctrl - 1e-12:
             next_ctrl += ctrl_period
             command, pilot = tick(pilot, now, pcfg)
@@ -311,7 +491,9 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
             break
 
     result = _result(truth, pilot, touchdown_s, motors_off_altitude, tuple(trace))
-    return replace(result, phase_time_s=phase_time, center_crossings=crossings)
+    return replace(
+        result, phase_time_s=phase_time, center_crossings=crossings, faults=faults.as_dict()
+    )
 
 
 def _attitude_at(readings: list[Any], t_s: float) -> tuple[float, float] | None:
