@@ -26,19 +26,27 @@ import contextlib
 import inspect
 import math
 from collections import deque
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol, TypeVar
 
 import structlog
 
 from ardrone_autoland import clock
 from ardrone_autoland.config import LandingConfig, landing_pad, vision_kwargs
-from ardrone_autoland.control import AbortReason, Phase
+from ardrone_autoland.control import AbortReason, Command, Phase
 from ardrone_autoland.control import pilot as pilot_mod
+from ardrone_autoland.control.pilot import PilotConfig, PilotState
 from ardrone_autoland.errors import LinkLostError, MissionAborted, StreamClosedError
-from ardrone_autoland.estimation import EstimatorParams, estimate_at
+from ardrone_autoland.estimation import Estimate, EstimatorParams, NavReading, estimate_at
 from ardrone_autoland.geometry import camera_tilt_from_navdata, world_to_heading
+
+if TYPE_CHECKING:
+    # Types only: importing vision loads OpenCV, and the transport types come with the
+    # asyncio client, neither of which the runner needs to be imported.
+    from ardrone_autoland.transport.navdata import NavdataSample
+    from ardrone_autoland.transport.video import Image, VideoFrame
+    from ardrone_autoland.vision import MarkerDetector, MarkerObservation
 
 log = structlog.get_logger(__name__)
 
@@ -51,15 +59,100 @@ _AIRBORNE_STATES = {3, 4, 7, 9}  # FLYING, HOVERING, TRANS_GOTOFIX, TRANS_LOOPIN
 _TAKEOFF_STATE = 6
 _LANDING_STATE = 8
 
+_T_co = TypeVar("_T_co", covariant=True)
+
+# What a drone command may return: None (the Drone's commands are synchronous, sent at
+# once) or an awaitable, for a client whose commands are coroutines; the runner awaits it.
+CommandResult = Awaitable[None] | None
+
+
+class DataStream(Protocol[_T_co]):
+    """A stream of values as :func:`run_landing` reads it: ``transport.streams.LatestStream``
+    (what the Drone returns), or any async generator.
+
+    ``__anext__`` gives the next (newest) value and raises ``StopAsyncIteration`` when the
+    channel closed; ``aclose`` is called when the runner is done with the stream.
+    """
+
+    def __anext__(self) -> Awaitable[_T_co]: ...
+
+    def aclose(self) -> Awaitable[None]: ...
+
+
+class NavdataDropCounts(Protocol):
+    """The one counter :class:`LandingResult` reports (``drone.DroneStats`` has it)."""
+
+    @property
+    def navdata_dropped(self) -> int: ...
+
+
+class LandingDrone(Protocol):
+    """Exactly what :func:`run_landing` uses of a drone.
+
+    :class:`ardrone_autoland.drone.Drone` satisfies it; so can a user's own client or a
+    test double, without subclassing. Streams: ``navdata()`` and ``frames()`` each return
+    a new stream of ``transport.navdata.NavdataSample`` / ``transport.video.VideoFrame``
+    values (plain frozen dataclasses; construct them from your own sources). Commands may
+    be plain methods or coroutines (see ``CommandResult``); ``use_camera`` is awaited.
+    ``emergency()`` is called at most once per landing, since it toggles on the drone.
+
+    Optional, outside the protocol: a ``stats`` attribute with ``navdata_dropped``
+    (:class:`NavdataDropCounts`, as ``drone.DroneStats``) fills
+    ``LandingResult.dropped_packets``; without it that count is 0.
+    """
+
+    def navdata(self) -> DataStream[NavdataSample]: ...
+
+    def frames(self) -> DataStream[VideoFrame]: ...
+
+    def use_camera(self, camera: Literal["bottom", "front"]) -> Awaitable[None]: ...
+
+    def flat_trim(self) -> CommandResult: ...
+
+    def takeoff(self) -> CommandResult: ...
+
+    def land(self) -> CommandResult: ...
+
+    def hover(self) -> CommandResult: ...
+
+    def emergency(self) -> CommandResult: ...
+
+    def move(self, *, roll: float, pitch: float, gaz: float, yaw: float) -> CommandResult: ...
+
+
+class Detector(Protocol):
+    """What the runner uses of a marker detector (``vision.MarkerDetector`` is one).
+
+    Called in a worker thread, one frame at a time, with the frame's image and the
+    camera's (roll, pitch) from navdata near the capture time (or None).
+    """
+
+    def detect(
+        self, image: Image, *, attitude_rad: tuple[float, float] | None = None
+    ) -> Sequence[MarkerObservation]: ...
+
 
 class RecorderLike(Protocol):
-    def record(self, kind: str, t_s: float | None, **fields: Any) -> None: ...
+    """What the runner writes to (``recorder.FlightRecorder`` is one)."""
 
-    def add_frame(self, image: Any, t_s: float, observation: Any | None = None) -> None: ...
+    def record(self, kind: str, t_s: float | None, **fields: object) -> None: ...
+
+    def add_frame(
+        self, image: Image, t_s: float, observation: MarkerObservation | None = None
+    ) -> None: ...
 
 
-# A controller is the pilot's tick: (pilot state, now_s, config) -> (command, pilot state).
-Controller = Callable[[Any, float, Any], tuple[Any, Any]]
+Controller = Callable[[PilotState, float, PilotConfig], tuple[Command, PilotState]]
+"""A controller is the pilot's tick, ``control.pilot.tick`` by default.
+
+It receives the pilot state (estimator and controller state, with every navdata reading
+and marker fix observed so far), the time ``now_s`` on the runner's clock and the
+:class:`~ardrone_autoland.control.pilot.PilotConfig` built from the landing config; it
+returns the :class:`~ardrone_autoland.control.types.Command` to send now and the next
+pilot state. The runner decides the landing is over when the returned state's phase is
+terminal (TOUCHDOWN: landed, ABORT: ``controller.reason``), so a wrapper around
+``pilot.tick`` that edits the command keeps those rules.
+"""
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,8 +166,8 @@ class LandingResult:
     phase: str
     duration_s: float
     """From the start of the landing (take-off command or first tick) to the end."""
-    final_estimate: Any
-    """The pilot's last fused estimate (``estimation`` Estimate), or None."""
+    final_estimate: Estimate | None
+    """The pilot's last fused estimate, or None if the pilot never started."""
     distance_m: float | None
     """Horizontal distance from the camera to the marker centre at the end, from the last
     marker fix if one was recent, else from the estimate."""
@@ -110,18 +203,15 @@ class MissionUpdate:
     link_pct: float
     nav_age_s: float
     frame_age_s: float
-    command: Any
+    command: Command
+    """What the controller asked for this tick (before a video-stall hover override)."""
     video_stalled: bool
 
 
-def _call_maybe_async(result: Any) -> Awaitable[Any] | None:
-    return result if inspect.isawaitable(result) else None
-
-
-async def _send(method: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
-    awaitable = _call_maybe_async(method(*args, **kwargs))
-    if awaitable is not None:
-        await awaitable
+async def _sent(result: CommandResult) -> None:
+    """Await a command's result when the client's commands are coroutines."""
+    if inspect.isawaitable(result):
+        await result
 
 
 class _Runner:
@@ -130,12 +220,12 @@ class _Runner:
 
     def __init__(
         self,
-        drone: Any,
+        drone: LandingDrone,
         config: LandingConfig,
         recorder: RecorderLike | None,
-        on_update: Callable[[MissionUpdate], Any] | None,
+        on_update: Callable[[MissionUpdate], object] | None,
         controller: Controller | None,
-        detector: Any,
+        detector: Detector,
         now: Callable[[], float],
     ) -> None:
         self.drone = drone
@@ -146,19 +236,19 @@ class _Runner:
         self.detector = detector
         self.now = now
         self.pilot_config = pilot_config_from(config)
-        self.pilot: Any = None  # created when the drone is airborne: see start()
+        self.pilot: PilotState | None = None  # created when the drone is airborne: start()
         self.phase = "preflight"
-        self.last_nav: Any = None
+        self.last_nav: NavReading | None = None
         self.last_nav_s = -math.inf
         self.last_frame_s = -math.inf
-        self.nav_history: deque[Any] = deque(maxlen=64)
+        self.nav_history: deque[NavReading] = deque(maxlen=64)
         self.frames = 0
         self.detections = 0
         self.navdata_samples = 0
         self.ticks = 0
         self.max_nav_age_s = 0.0
         self.max_frame_age_s = 0.0
-        self.last_observation: Any = None
+        self.last_observation: MarkerObservation | None = None
         self.last_observation_s = -math.inf
         self.frame_times: deque[float] = deque(maxlen=30)
         self.nav_times: deque[float] = deque(maxlen=60)
@@ -170,7 +260,7 @@ class _Runner:
         # Video silence counts from when the pilot starts (frames may not flow on the
         # ground or during take-off) or from the last frame.
         self.video_since_s = math.inf
-        self.last_command: Any = None
+        self.last_command: Command | None = None
         self.emergency_sent = False
         marker_id = config.marker.marker_id
         # Without a configured id, the id of the first marker fused: later frames use it
@@ -180,18 +270,24 @@ class _Runner:
 
     # -- recording helpers -------------------------------------------------------------
 
-    def record(self, kind: str, t_s: float | None, **fields: Any) -> None:
+    def record(self, kind: str, t_s: float | None, **fields: object) -> None:
         if self.recorder is not None:
             self.recorder.record(kind, t_s, **fields)
 
-    def event(self, name: str, **fields: Any) -> None:
+    def event(self, name: str, **fields: object) -> None:
         t = self.now()
         self.record("event", t, event=name, **fields)
         log.info(name, **fields)
 
+    def flying_pilot(self) -> PilotState:
+        """The pilot, for the loops: they run only after :meth:`start` created it."""
+        if self.pilot is None:
+            raise RuntimeError("the mission loops ran before the pilot started")
+        return self.pilot
+
     # -- navdata -----------------------------------------------------------------------
 
-    def on_navdata(self, sample: Any) -> None:
+    def on_navdata(self, sample: NavdataSample) -> None:
         reading = pilot_mod.nav_reading_from_navdata(sample.navdata, sample.received_s)
         if reading is None:  # a bootstrap packet without the demo option
             return
@@ -210,7 +306,7 @@ class _Runner:
         if self.pilot is not None:
             self.pilot = pilot_mod.observe_navdata(self.pilot, reading, self.pilot_config)
 
-    def start(self, now_s: float, reading: Any) -> None:
+    def start(self, now_s: float, reading: NavReading) -> None:
         """Create the pilot once airborne.
 
         The world yaw is taken as 0 at the start (``offset = psi``): the user gave the
@@ -219,10 +315,10 @@ class _Runner:
         """
         forward, right = self.config.mission.target_m
         position = pilot_mod.position_from_marker_offset(forward, right, reading.altitude_m, 0.0)
-        self.pilot = pilot_mod.initial_pilot(
+        pilot = pilot_mod.initial_pilot(
             now_s, position, self.pilot_config, yaw_offset_rad=float(reading.psi_rad)
         )
-        self.pilot = pilot_mod.observe_navdata(self.pilot, reading, self.pilot_config)
+        self.pilot = pilot_mod.observe_navdata(pilot, reading, self.pilot_config)
         self.record(
             "start",
             now_s,
@@ -248,7 +344,7 @@ class _Runner:
 
     # -- video -------------------------------------------------------------------------
 
-    def capture_time_s(self, frame: Any) -> float:
+    def capture_time_s(self, frame: VideoFrame) -> float:
         """When the frame was taken, on our clock.
 
         The PaVE timestamp is on the drone's clock, so the smallest receive-minus-timestamp
@@ -256,10 +352,7 @@ class _Runner:
         that are moved back by the difference, and then by the configured base latency.
         """
         received = float(frame.received_s)
-        stamp_ms = getattr(frame, "timestamp_ms", None)
-        if stamp_ms is None:
-            return received - self.config.mission.video_latency_s
-        stamp_s = float(stamp_ms) / 1000.0
+        stamp_s = float(frame.timestamp_ms) / 1000.0
         self.video_offset_s = min(self.video_offset_s, received - stamp_s)
         capture = min(received, stamp_s + self.video_offset_s)
         return capture - self.config.mission.video_latency_s
@@ -271,11 +364,11 @@ class _Runner:
         reading = min(self.nav_history, key=lambda r: abs(r.time_s - t_s))
         return camera_tilt_from_navdata(reading.theta_rad, reading.phi_rad)
 
-    def detect(self, image: Any, attitude: tuple[float, float] | None) -> list[Any]:
+    def detect(self, image: Image, attitude: tuple[float, float] | None) -> list[MarkerObservation]:
         """Worker thread: detection and pose of every marker in the image."""
-        return list(self.detector.detect(image, attitude_rad=attitude) or [])
+        return list(self.detector.detect(image, attitude_rad=attitude))
 
-    def choose(self, observations: list[Any]) -> Any:
+    def choose(self, observations: Sequence[MarkerObservation]) -> MarkerObservation | None:
         """On the loop: the observation to steer on (see :func:`select_observation`),
         locking onto its id when no marker id is configured."""
         expected = None
@@ -291,7 +384,7 @@ class _Runner:
         if (
             self.marker_id is None
             and chosen is not None
-            and float(getattr(chosen, "quality", 1.0)) >= self.config.marker.min_quality
+            and chosen.quality >= self.config.marker.min_quality
         ):
             self.marker_id = int(chosen.marker_id)
             self.event("marker_locked", marker_id=self.marker_id, marker_ids=ids)
@@ -327,7 +420,7 @@ class _Runner:
                 self.record(
                     "detection",
                     done_s,
-                    frame_number=int(getattr(frame, "frame_number", -1)),
+                    frame_number=int(frame.frame_number),
                     received_s=float(frame.received_s),
                     capture_s=capture_s,
                     latency_s=done_s - capture_s,
@@ -336,7 +429,7 @@ class _Runner:
                 if self.recorder is not None:
                     self.recorder.add_frame(frame.image, float(frame.received_s), observation)
                 self.pilot = pilot_mod.observe_marker(
-                    self.pilot, observation, capture_s, self.pilot_config
+                    self.flying_pilot(), observation, capture_s, self.pilot_config
                 )
                 await self.tick()
         finally:
@@ -355,7 +448,7 @@ class _Runner:
             raise LinkLostError(
                 f"no navdata for {nav_age:.1f} s; the drone's watchdog will hover and land it"
             )
-        command, self.pilot = self.controller(self.pilot, now, self.pilot_config)
+        command, self.pilot = self.controller(self.flying_pilot(), now, self.pilot_config)
         self.ticks += 1
         if math.isfinite(self.last_nav_s):
             self.max_nav_age_s = max(self.max_nav_age_s, nav_age)
@@ -385,42 +478,43 @@ class _Runner:
             log.info("phase_changed", previous=self.phase, phase=phase, t_s=round(now, 3))
             self.phase = phase
         if override == "video_abort":
-            await _send(self.drone.land)
+            await _sent(self.drone.land())
             self.finish(False, f"video lost for {frame_age:.1f} s")
         elif override == "video_stall" and not (command.land or command.emergency):
-            await _send(self.drone.hover)
+            await _sent(self.drone.hover())
         else:
             await self.send(command)
         self.last_command = command
         terminal = _outcome(self.pilot, now)
         if terminal is not None:
             if terminal[1].startswith("link lost"):
-                await _send(self.drone.land)
+                await _sent(self.drone.land())
                 raise LinkLostError(f"{terminal[1]}; the drone's watchdog will hover and land it")
             self.finish(*terminal)
         if self.on_update is not None:
             self.on_update(self.update(now, command))
 
-    async def send(self, command: Any) -> None:
+    async def send(self, command: Command) -> None:
         if command.emergency:
             # Emergency is a toggle on the drone: a second one could start the motors
             # again, so it is sent once, and nothing else after it.
             if not self.emergency_sent:
                 self.emergency_sent = True
-                await _send(self.drone.emergency)
+                await _sent(self.drone.emergency())
         elif self.emergency_sent:
             return
         elif command.land:
-            await _send(self.drone.land)
+            await _sent(self.drone.land())
         elif command.hover:
-            await _send(self.drone.hover)
+            await _sent(self.drone.hover())
         else:
-            await _send(
-                self.drone.move,
-                roll=float(command.roll),
-                pitch=float(command.pitch),
-                gaz=float(command.gaz),
-                yaw=float(command.yaw),
+            await _sent(
+                self.drone.move(
+                    roll=float(command.roll),
+                    pitch=float(command.pitch),
+                    gaz=float(command.gaz),
+                    yaw=float(command.yaw),
+                )
             )
 
     async def tick_loop(self) -> None:
@@ -441,7 +535,7 @@ class _Runner:
             self.event("landing_finished", landed=landed, reason=reason)
             self.done.set()
 
-    def update(self, now: float, command: Any) -> MissionUpdate:
+    def update(self, now: float, command: Command) -> MissionUpdate:
         position = _position_of(self.pilot)
         fps = 0.0
         if len(self.frame_times) >= 2 and now - self.frame_times[-1] < 1.0:
@@ -483,8 +577,6 @@ class _Runner:
         return math.hypot(position[0], position[1]) if position else None
 
     def result(self, landed: bool, reason: str, *, flew: bool, airborne: bool) -> LandingResult:
-        stats = getattr(self.drone, "stats", None)
-        dropped = _dropped(stats)
         return LandingResult(
             landed=landed,
             reason=reason,
@@ -497,7 +589,7 @@ class _Runner:
             detections=self.detections,
             navdata_samples=self.navdata_samples,
             ticks=self.ticks,
-            dropped_packets=dropped,
+            dropped_packets=_dropped(self.drone),
             max_nav_age_s=self.max_nav_age_s,
             max_frame_age_s=self.max_frame_age_s,
             flew=flew,
@@ -505,32 +597,38 @@ class _Runner:
         )
 
 
-async def _aclose(stream: Any) -> None:
-    close = getattr(stream, "aclose", None)
-    if close is not None:
-        with contextlib.suppress(Exception):
-            await close()
+async def _aclose(stream: DataStream[object]) -> None:
+    # Closing is cleanup after the landing's outcome is known: its failure must not
+    # replace that outcome.
+    with contextlib.suppress(Exception):
+        await stream.aclose()
 
 
-def _dropped(stats: Any) -> int:
-    """Navdata packets the client dropped (old, foreign or invalid)."""
-    return int(getattr(stats, "navdata_dropped", 0)) if stats is not None else 0
+def _dropped(drone: LandingDrone) -> int:
+    """Navdata packets the client dropped (old, foreign or invalid), 0 if it does not
+    count them: ``stats`` is optional in :class:`LandingDrone`."""
+    # getattr twice, as the attribute is optional and a user's client may have a ``stats``
+    # of its own shape: a missing count must not fail a landing that is already over.
+    stats = getattr(drone, "stats", None)
+    return int(getattr(stats, "navdata_dropped", 0))
 
 
-def _phase_name(pilot: Any) -> str:
+def _phase_name(pilot: PilotState | None) -> str:
     if pilot is None:
         return "takeoff"
     return str(pilot.phase.name)
 
 
-def _estimate_of(pilot: Any, now_s: float | None = None, params: Any = None) -> Any:
+def _estimate_of(
+    pilot: PilotState | None, now_s: float | None = None, params: EstimatorParams | None = None
+) -> Estimate | None:
     if pilot is None:
         return None
     est = pilot.estimator
     return estimate_at(est, est.time_s if now_s is None else now_s, params or _ESTIMATOR_DEFAULTS)
 
 
-def _controller_of(pilot: Any) -> Any:
+def _controller_of(pilot: PilotState | None) -> dict[str, object] | None:
     if pilot is None:
         return None
     c = pilot.controller
@@ -545,7 +643,7 @@ def _controller_of(pilot: Any) -> Any:
     }
 
 
-def _outcome(pilot: Any, now_s: float) -> tuple[bool, str] | None:
+def _outcome(pilot: PilotState | None, now_s: float) -> tuple[bool, str] | None:
     """(landed, reason) once the pilot reached TOUCHDOWN or ABORT, else None."""
     if pilot is None or not pilot.done:
         return None
@@ -555,7 +653,7 @@ def _outcome(pilot: Any, now_s: float) -> tuple[bool, str] | None:
     return False, describe_abort(c.reason, pilot, now_s)
 
 
-def describe_abort(reason: str | None, pilot: Any, now_s: float) -> str:
+def describe_abort(reason: str | None, pilot: PilotState, now_s: float) -> str:
     """A sentence for an abort reason: ``marker lost for 5.0 s``."""
     c = pilot.controller
     if reason == AbortReason.MARKER_LOST:
@@ -580,7 +678,7 @@ def describe_abort(reason: str | None, pilot: Any, now_s: float) -> str:
     return str(reason or "aborted")
 
 
-def _position_of(pilot: Any) -> tuple[float, float, float] | None:
+def _position_of(pilot: PilotState | None) -> tuple[float, float, float] | None:
     estimate = _estimate_of(pilot)
     if estimate is None:
         return None
@@ -588,18 +686,18 @@ def _position_of(pilot: Any) -> tuple[float, float, float] | None:
     return x, y, z
 
 
-def _heading_offset_m(observation: Any) -> tuple[float, float]:
+def _heading_offset_m(observation: MarkerObservation) -> tuple[float, float]:
     """Where the observed marker is from the drone: (forward, right) metres."""
     x, y, _ = (float(v) for v in observation.camera_position_m)
     return world_to_heading(-x, -y, float(observation.yaw_rad))
 
 
 def select_observation(
-    observations: list[Any],
+    observations: Sequence[MarkerObservation],
     *,
     marker_id: int | None,
     expected_fr_m: tuple[float, float] | None,
-) -> Any:
+) -> MarkerObservation | None:
     """The observation to steer on, or None.
 
     With ``marker_id`` (configured, or locked onto at the first fix) only that marker
@@ -616,7 +714,7 @@ def select_observation(
     if not observations:
         return None
     if marker_id is not None or expected_fr_m is None or len(observations) == 1:
-        return max(observations, key=lambda o: float(getattr(o, "quality", 1.0)))
+        return max(observations, key=lambda o: float(o.quality))
     ef, er = expected_fr_m
     return min(
         observations,
@@ -624,10 +722,10 @@ def select_observation(
     )
 
 
-def pilot_config_from(config: LandingConfig) -> pilot_mod.PilotConfig:
+def pilot_config_from(config: LandingConfig) -> PilotConfig:
     """The pure pilot's configuration from the landing config."""
     marker = config.marker
-    return pilot_mod.PilotConfig(
+    return PilotConfig(
         estimator=config.estimator,
         controller=config.controller,
         min_quality=marker.min_quality,
@@ -635,7 +733,7 @@ def pilot_config_from(config: LandingConfig) -> pilot_mod.PilotConfig:
     )
 
 
-def make_detector(config: LandingConfig) -> Any:
+def make_detector(config: LandingConfig) -> MarkerDetector:
     """The marker detector the config describes (camera file, marker id, size, dictionary,
     landing pad). Raises ConfigError for a pad the config cannot build."""
     from ardrone_autoland.vision import MarkerDetector
@@ -655,7 +753,7 @@ def make_detector(config: LandingConfig) -> Any:
     )
 
 
-async def _first_navdata(drone: Any, timeout_s: float) -> Any:
+async def _first_navdata(drone: LandingDrone, timeout_s: float) -> NavReading:
     stream = drone.navdata()
     try:
         async with asyncio.timeout(timeout_s):
@@ -671,8 +769,8 @@ async def _first_navdata(drone: Any, timeout_s: float) -> Any:
 
 
 async def _wait_for_state(
-    drone: Any, accept: Callable[[Any], bool], timeout_s: float, what: str
-) -> Any:
+    drone: LandingDrone, accept: Callable[[NavReading], bool], timeout_s: float, what: str
+) -> NavReading:
     stream = drone.navdata()
     try:
         async with asyncio.timeout(timeout_s):
@@ -690,7 +788,7 @@ async def _wait_for_state(
         await _aclose(stream)
 
 
-def preflight_problem(reading: Any, config: LandingConfig) -> str | None:
+def preflight_problem(reading: NavReading, config: LandingConfig) -> str | None:
     """Why the drone must not take off, or None."""
     if reading.emergency:
         return "the drone is in emergency mode (motors cut); fix the cause and reset it"
@@ -702,9 +800,9 @@ def preflight_problem(reading: Any, config: LandingConfig) -> str | None:
     return None
 
 
-async def land_and_wait(drone: Any, timeout_s: float) -> bool:
+async def land_and_wait(drone: LandingDrone, timeout_s: float) -> bool:
     """Send land and wait until navdata says landed; True when it did."""
-    await _send(drone.land)
+    await _sent(drone.land())
     try:
         await _wait_for_state(
             drone, lambda r: int(r.ctrl_state) in _LANDED_STATES, timeout_s, "landing"
@@ -747,30 +845,34 @@ async def _run_tasks(runner: _Runner, timeout_s: float) -> None:
 
 
 async def run_landing(
-    drone: Any,
+    drone: LandingDrone,
     config: LandingConfig | None = None,
     *,
     recorder: RecorderLike | None = None,
-    on_update: Callable[[MissionUpdate], Any] | None = None,
+    on_update: Callable[[MissionUpdate], object] | None = None,
     controller: Controller | None = None,
-    detector: Any = None,
+    detector: Detector | None = None,
     takeoff: bool = True,
     now: Callable[[], float] = clock.monotonic_s,
 ) -> LandingResult:
     """Take off (unless already flying), find the marker and land on it.
 
-    ``drone`` is a connected :class:`ardrone_autoland.drone.Drone` (or anything with the
-    same streams and commands). ``controller`` replaces the pilot's ``tick``: a function
-    ``(pilot_state, now_s, pilot_config) -> (Command, pilot_state)``; wrap
-    ``control.pilot.tick`` to change what it does. ``detector`` replaces the marker
-    detector built from ``config``.
+    ``drone`` is typed as the :class:`LandingDrone` protocol rather than the concrete
+    client: a connected :class:`ardrone_autoland.drone.Drone` is one, and so is a user's
+    own client or a test double with the same two streams and six commands (commands may
+    be coroutines). ``controller`` replaces the pilot's ``tick`` (see :data:`Controller`):
+    ``(PilotState, now_s, PilotConfig) -> (Command, PilotState)``; wrap
+    ``control.pilot.tick`` to change what it does. ``detector`` (a :class:`Detector`, such
+    as ``vision.MarkerDetector``) replaces the one built from ``config``. ``on_update``
+    receives a :class:`MissionUpdate` after each tick; its return value is ignored.
 
     Returns a :class:`LandingResult`; ``landed`` is true only when the drone came down on
     the marker. Raises :class:`LinkLostError` when navdata stops, and re-raises any other
     error after sending land.
     """
     config = config or LandingConfig()
-    detector = detector or await asyncio.to_thread(make_detector, config)
+    if detector is None:
+        detector = await asyncio.to_thread(make_detector, config)
     mission = config.mission
     runner = _Runner(drone, config, recorder, on_update, controller, detector, now)
     airborne = False
@@ -795,13 +897,13 @@ async def run_landing(
     try:
         if not flying:
             if mission.flat_trim:
-                await _send(drone.flat_trim)
+                await _sent(drone.flat_trim())
                 runner.event("flat_trim")
             await drone.use_camera("bottom")
             runner.event("camera_selected", camera="bottom")
             runner.started_s = now()
             airborne = True  # from the takeoff command on, assume it may be in the air
-            await _send(drone.takeoff)
+            await _sent(drone.takeoff())
             runner.event("takeoff")
             reading = await _wait_for_state(
                 drone,
@@ -814,7 +916,7 @@ async def run_landing(
             airborne = True
             # The REF takeoff bit is the "stay flying" state: without it a connected
             # client tells a flying drone to land.
-            await _send(drone.takeoff)
+            await _sent(drone.takeoff())
             await drone.use_camera("bottom")
             runner.started_s = now()
             reading = await _wait_for_state(
@@ -828,13 +930,13 @@ async def run_landing(
     except LinkLostError as error:
         runner.event("link_lost", error=str(error))
         # Land anyway: if our commands still reach the drone, it comes down now.
-        await _send(drone.land)
+        await _sent(drone.land())
         raise
     except BaseException as error:
         # Ctrl-C (cancellation) and bugs alike: the drone must not be left flying.
         if airborne:
             runner.event("landing_on_error", error=repr(error))
-            await _send(drone.land)
+            await _sent(drone.land())
         raise
     assert runner.outcome is not None
     landed, reason = runner.outcome

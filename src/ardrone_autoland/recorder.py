@@ -30,11 +30,23 @@ import types
 import typing
 from collections.abc import Iterator
 from dataclasses import dataclass
+from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import structlog
+
+if TYPE_CHECKING:
+    # Types only: vision loads OpenCV, and mission is what the recorder records for.
+    from ardrone_autoland.config import LandingConfig
+    from ardrone_autoland.control.pilot import PilotState
+    from ardrone_autoland.mission import Controller
+    from ardrone_autoland.transport.video import Image
+    from ardrone_autoland.vision import MarkerObservation
+
+    # (image, receive time, detection to draw or None) on its way to the encoder thread.
+    _QueuedFrame = tuple[Image, float, MarkerObservation | None]
 
 log = structlog.get_logger(__name__)
 
@@ -192,7 +204,7 @@ class FlightRecorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def record(self, kind: str, t_s: float | None, **fields: Any) -> None:
+    def record(self, kind: str, t_s: float | None, **fields: object) -> None:
         """Append one record; values may be dataclasses, enums or numpy arrays."""
         self._write({"kind": kind, "t_s": t_s, **fields})
         if t_s is not None and t_s - self._last_flush_s >= self.flush_every_s and self._file:
@@ -200,7 +212,9 @@ class FlightRecorder:
             self._file.flush()
             self._last_flush_s = t_s
 
-    def add_frame(self, image: Any, t_s: float, observation: Any | None = None) -> None:
+    def add_frame(
+        self, image: Image, t_s: float, observation: MarkerObservation | None = None
+    ) -> None:
         """Queue a BGR (or gray) frame for video.mp4 with the detection to draw, if any."""
         if self._video is None:
             return
@@ -244,11 +258,11 @@ class _VideoWriter:
         self.fps = fps
         self.draw = draw
         self.written = 0
-        self._queue: queue.Queue[tuple[Any, float, Any] | None] = queue.Queue(maxsize=8)
+        self._queue: queue.Queue[_QueuedFrame | None] = queue.Queue(maxsize=8)
         self._thread = threading.Thread(target=self._run, name="video-recorder", daemon=True)
         self._thread.start()
 
-    def put(self, image: Any, t_s: float, observation: Any) -> bool:
+    def put(self, image: Image, t_s: float, observation: MarkerObservation | None) -> bool:
         try:
             self._queue.put_nowait((image, t_s, observation))
         except queue.Full:
@@ -277,7 +291,8 @@ class _VideoWriter:
                 if image.ndim == 2:
                     import cv2
 
-                    image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+                    # asarray (no copy) narrows cv2's MatLike result back to the uint8 image it is.
+                    image = np.asarray(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), dtype=np.uint8)
                 if self.draw and observation is not None:
                     image = draw_observation(image, observation)
                 if container is None:
@@ -286,7 +301,7 @@ class _VideoWriter:
                     stream.width = image.shape[1] - image.shape[1] % 2
                     stream.height = image.shape[0] - image.shape[0] % 2
                     stream.pix_fmt = "yuv420p"
-                    stream.codec_context.time_base = _fraction(1, 1000)
+                    stream.codec_context.time_base = Fraction(1, 1000)
                     stream.options = {"preset": "ultrafast", "crf": "23"}
                     t0_s = t_s
                 assert stream is not None and t0_s is not None
@@ -297,7 +312,7 @@ class _VideoWriter:
                 # Presentation times follow the receive times, so gaps (stalls) show.
                 pts = max(last_pts + 1, round((t_s - t0_s) * 1000.0))
                 frame.pts = pts
-                frame.time_base = _fraction(1, 1000)
+                frame.time_base = Fraction(1, 1000)
                 last_pts = pts
                 for packet in stream.encode(frame):
                     container.mux(packet)
@@ -312,33 +327,22 @@ class _VideoWriter:
                 container.close()
 
 
-def _fraction(num: int, den: int) -> Any:
-    from fractions import Fraction
-
-    return Fraction(num, den)
-
-
-def draw_observation(image: Any, observation: Any) -> Any:
+def draw_observation(image: Image, observation: MarkerObservation) -> Image:
     """A copy of ``image`` with the marker outline, its centre and the pose written on it."""
     import cv2
 
     out = image.copy()
-    corners = np.asarray(getattr(observation, "corners_px", np.zeros((0, 2))), dtype=np.float64)
+    corners = np.asarray(observation.corners_px, dtype=np.float64)
     if corners.size >= 8:
         pts = corners.reshape(-1, 1, 2).round().astype(np.int32)
         cv2.polylines(out, [pts], isClosed=True, color=(0, 255, 0), thickness=2)
         # The first OpenCV corner (top left of the printed marker) marks the orientation.
         c0 = tuple(int(v) for v in pts[0, 0])
         cv2.circle(out, c0, 4, (0, 0, 255), -1)
-    pos = getattr(observation, "camera_position_m", None)
-    if pos is not None:
-        x, y, z = (float(v) for v in pos)
-        yaw = float(getattr(observation, "yaw_rad", 0.0))
-        text = (
-            f"x {x * 100:+.1f} y {y * 100:+.1f} z {z * 100:.1f} cm  "
-            f"yaw {math.degrees(yaw):+.1f} deg"
-        )
-        cv2.putText(out, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 0), 1, cv2.LINE_AA)
+    x, y, z = (float(v) for v in observation.camera_position_m)
+    yaw = float(observation.yaw_rad)
+    text = f"x {x * 100:+.1f} y {y * 100:+.1f} z {z * 100:.1f} cm  yaw {math.degrees(yaw):+.1f} deg"
+    cv2.putText(out, text, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 255, 0), 1, cv2.LINE_AA)
     return out
 
 
@@ -442,9 +446,9 @@ _FLAGS = ("hover", "land", "emergency")
 
 def replay_flight(
     flight: Flight,
-    config: Any = None,
+    config: LandingConfig | None = None,
     *,
-    controller: Any = None,
+    controller: Controller | None = None,
     tolerance: float = 1e-9,
 ) -> ReplayReport:
     """Feed a recording back through the pilot and compare the commands tick by tick.
@@ -464,7 +468,7 @@ def replay_flight(
         config = config_from_dict(flight.header.get("config") or {})
     pilot_config = pilot_config_from(config)
     tick = controller or pilot_mod.tick
-    pilot: Any = None
+    pilot: PilotState | None = None
     ticks = navdata = frames = detections = 0
     differences: list[CommandDifference] = []
     max_diff = dict.fromkeys(_AXES, 0.0)
@@ -476,13 +480,10 @@ def replay_flight(
         kind = record.get("kind")
         t_s = math.nan if record.get("t_s") is None else float(record["t_s"])
         if kind == "start":
-            reading = from_jsonable(NavReading, record["reading"])
-            position = tuple(float(v) for v in record["position_m"])
+            reading: NavReading = from_jsonable(NavReading, record["reading"])
+            x, y, z = (float(v) for v in record["position_m"])
             pilot = pilot_mod.initial_pilot(
-                t_s,
-                position,  # type: ignore[arg-type]
-                pilot_config,
-                yaw_offset_rad=float(record["yaw_offset_rad"]),
+                t_s, (x, y, z), pilot_config, yaw_offset_rad=float(record["yaw_offset_rad"])
             )
             pilot = pilot_mod.observe_navdata(pilot, reading, pilot_config)
             last_replayed_phase = pilot.phase.name
@@ -499,7 +500,9 @@ def replay_flight(
         elif kind == "detection":
             frames += 1
             data = record.get("observation")
-            observation = from_jsonable(MarkerObservation, data) if data else None
+            observation: MarkerObservation | None = (
+                from_jsonable(MarkerObservation, data) if data else None
+            )
             detections += observation is not None
             pilot = pilot_mod.observe_marker(
                 pilot, observation, float(record["capture_s"]), pilot_config

@@ -16,8 +16,10 @@ import signal
 import sys
 import tomllib
 import traceback
+from collections.abc import Awaitable, Callable
 from pathlib import Path
-from typing import Any
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import click
 import structlog
@@ -31,6 +33,21 @@ from ardrone_autoland.config import (
 )
 from ardrone_autoland.config import landing_pad as pad_from_config
 from ardrone_autoland.errors import ArdroneError, ConfigError, LinkLostError
+
+if TYPE_CHECKING:
+    # Types only: the client, the mission and the simulator are imported when flying, so
+    # `--help` and `--print-config` stay quick.
+    from ardrone_autoland.drone import Drone
+    from ardrone_autoland.mission import LandingDrone, MissionUpdate
+    from ardrone_autoland.sim.fake_drone import FakeDrone
+    from ardrone_autoland.sim.scenario import Scenario
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+# What AsyncExitStack.push_async_exit takes: __aexit__'s signature.
+AsyncExit = Callable[
+    [type[BaseException] | None, BaseException | None, TracebackType | None], Awaitable[bool]
+]
 
 log = structlog.get_logger(__name__)
 
@@ -57,16 +74,21 @@ _SHARED_WITH_SCENARIO = {
 }
 
 
-def _scenario_options(func: Any) -> Any:
+def _scenario_options(func: F) -> F:
     from ardrone_autoland.sim.options import scenario_options
 
     decorated = scenario_options(func)
-    params = getattr(decorated, "__click_params__", [])
-    decorated.__click_params__ = [p for p in params if not (set(p.opts) & _SHARED_WITH_SCENARIO)]
+    # click keeps the options of a not-yet-built command on the function; the getattr
+    # and setattr are that (untyped) click protocol.
+    params: list[click.Parameter] = getattr(decorated, "__click_params__", [])
+    shared = [p for p in params if not (set(p.opts) & _SHARED_WITH_SCENARIO)]
+    setattr(decorated, "__click_params__", shared)  # noqa: B010
     return decorated
 
 
-def _parse_target(ctx: click.Context, param: click.Parameter, value: str | None) -> Any:
+def _parse_target(
+    ctx: click.Context, param: click.Parameter, value: str | None
+) -> tuple[float, float] | None:
     if value is None:
         return None
     try:
@@ -147,7 +169,7 @@ def command(
     no_record: bool,
     log_json: bool,
     print_config: bool,
-    scenario: Any,
+    scenario: Scenario,
 ) -> None:
     """Take off, find the marker and land on it (Ctrl-C lands, twice cuts the motors)."""
     pad_kind = "nested" if nested_pad else ("ring" if landing_pad else None)
@@ -202,8 +224,25 @@ def command(
     sys.exit(code)
 
 
-def _run(**kwargs: Any) -> int:
-    return asyncio.run(_fly(**kwargs))
+def _run(
+    *,
+    host: str,
+    ports: dict[str, int],
+    sim_scenario: Scenario | None,
+    config: LandingConfig,
+    record_dir: Path | None,
+    status_line: bool,
+) -> int:
+    return asyncio.run(
+        _fly(
+            host=host,
+            ports=ports,
+            sim_scenario=sim_scenario,
+            config=config,
+            record_dir=record_dir,
+            status_line=status_line,
+        )
+    )
 
 
 def build_config(
@@ -240,7 +279,9 @@ def build_config(
     return config_from_dict(overrides, base=config) if overrides else config
 
 
-def sim_config_and_scenario(config: LandingConfig, scenario: Any) -> tuple[LandingConfig, Any]:
+def sim_config_and_scenario(
+    config: LandingConfig, scenario: Scenario
+) -> tuple[LandingConfig, Scenario]:
     """The simulated world holds the marker (and pad) the config lands on.
 
     The config is the one source: the scenario takes its marker id, size, dictionary and
@@ -278,7 +319,9 @@ def sim_config_and_scenario(config: LandingConfig, scenario: Any) -> tuple[Landi
 SIM_BASE_VIDEO_LATENCY_S = 0.006
 
 
-def _sim_video_latency(config: LandingConfig, config_path: Path | None, scenario: Any) -> Any:
+def _sim_video_latency(
+    config: LandingConfig, config_path: Path | None, scenario: Scenario
+) -> LandingConfig:
     """With --sim the video latency is known: use it unless the config file sets one.
 
     The default ``[mission] video_latency_s`` is a guess for a real drone over Wi-Fi;
@@ -300,7 +343,7 @@ class _Interrupts:
         self.count = 0
         self.main_task = main_task
         self.landing_task: asyncio.Task[Any] | None = None
-        self.drone: Any = None
+        self.drone: Drone | None = None
 
     def __call__(self) -> None:
         self.count += 1
@@ -323,18 +366,21 @@ class _Interrupts:
             self._command("emergency")
         self.landing_task.cancel()
 
-    def _command(self, name: str) -> None:
+    def _command(self, name: Literal["land", "emergency"]) -> None:
         if self.drone is not None:
             # The drone's channels may already be closing; the exit path lands anyway.
             with contextlib.suppress(RuntimeError):
-                getattr(self.drone, name)()
+                if name == "land":
+                    self.drone.land()
+                else:
+                    self.drone.emergency()
 
 
 async def _fly(
     *,
     host: str,
     ports: dict[str, int],
-    sim_scenario: Any,
+    sim_scenario: Scenario | None,
     config: LandingConfig,
     record_dir: Path | None,
     status_line: bool,
@@ -398,7 +444,7 @@ async def _fly(
                 recorder.write_summary({"outcome": "no_connection", "reason": str(exc)})
             return EXIT_LINK_LOST
         interrupts.drone = drone
-        status = _StatusLine() if status_line else _StatusLog()
+        status: _StatusLine | _StatusLog = _StatusLine() if status_line else _StatusLog()
         task = asyncio.create_task(run_landing(drone, config, recorder=recorder, on_update=status))
         interrupts.landing_task = task
         code: int
@@ -486,7 +532,7 @@ async def _fly(
         return code
 
 
-def _bounded_exit(client: Any, timeout_s: float) -> Any:
+def _bounded_exit(client: Drone, timeout_s: float) -> AsyncExit:
     """``client.__aexit__`` that gives up after ``timeout_s``.
 
     The Drone lands (if airborne) and closes its channels on exit. A channel task that
@@ -495,10 +541,15 @@ def _bounded_exit(client: Any, timeout_s: float) -> Any:
     the drone is already down; asyncio.run cancels what is left.
     """
 
-    async def exit_(*exc_info: Any) -> bool:
+    async def exit_(
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> bool:
         try:
             async with asyncio.timeout(timeout_s):
-                return bool(await client.__aexit__(*exc_info))
+                await client.__aexit__(exc_type, exc, tb)
+            return False  # the Drone's exit never swallows the exception
         except TimeoutError:
             log.warning("drone_close_timeout", timeout_s=timeout_s)
             return False
@@ -507,7 +558,10 @@ def _bounded_exit(client: Any, timeout_s: float) -> Any:
 
 
 async def _land_interruptible(
-    drone: Any, interrupts: _Interrupts, config: LandingConfig, land_and_wait: Any
+    drone: Drone,
+    interrupts: _Interrupts,
+    config: LandingConfig,
+    land_and_wait: Callable[[LandingDrone, float], Awaitable[bool]],
 ) -> bool:
     """Land after the first Ctrl-C; a second one cancels this wait (emergency was sent)."""
     current = asyncio.current_task()
@@ -520,14 +574,12 @@ async def _land_interruptible(
         return False
 
 
-def _truth_distance_m(fake: Any) -> float | None:
+def _truth_distance_m(fake: FakeDrone | None) -> float | None:
     """Horizontal distance of the drone from the marker centre, from the simulator."""
     if fake is None:
         return None
     truth = fake.truth
-    position = getattr(truth, "position_m", None)
-    if position is None:
-        return None
+    position = truth.position_m
     marker = truth.marker.position_m
     return math.hypot(float(position[0]) - float(marker[0]), float(position[1]) - float(marker[1]))
 
@@ -542,7 +594,7 @@ class _StatusLog:
     def __init__(self) -> None:
         self.last_s = -math.inf
 
-    def __call__(self, update: Any) -> None:
+    def __call__(self, update: MissionUpdate) -> None:
         if update.t_s - self.last_s < 1.0:
             return
         self.last_s = update.t_s
@@ -560,7 +612,7 @@ class _StatusLine:
         self.phase = ""
         self.width = 0
 
-    def __call__(self, update: Any) -> None:
+    def __call__(self, update: MissionUpdate) -> None:
         if update.phase != self.phase:
             self.clear()
             click.echo(f"{update.t_s:6.1f} s  phase {update.phase}", err=True)
@@ -593,7 +645,7 @@ class _StatusLine:
             self.width = 0
 
 
-def _status_fields(update: Any) -> dict[str, Any]:
+def _status_fields(update: MissionUpdate) -> dict[str, Any]:
     pos = update.position_m
     return {
         "t_s": round(update.t_s, 2),

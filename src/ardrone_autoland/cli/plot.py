@@ -8,10 +8,14 @@ coloured bands. Right: the ground track over the marker. matplotlib is an option
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 MISSING_MATPLOTLIB = (
     "autoland plot needs matplotlib, an optional extra: pip install 'ardrone-autoland[plot]'"
@@ -60,7 +64,7 @@ def command(directory: Path, output: Path, dpi: int) -> None:
     click.echo(f"wrote {output}")
 
 
-def flight_series(records: Any, header: dict[str, Any]) -> dict[str, Any]:
+def flight_series(records: Sequence[dict[str, Any]], header: dict[str, Any]) -> dict[str, Any]:
     """The time series of a flight log, times relative to the pilot's start."""
     start = next((r["t_s"] for r in records if r.get("kind") == "start"), None)
     if start is None:
@@ -126,7 +130,7 @@ def flight_series(records: Any, header: dict[str, Any]) -> dict[str, Any]:
     return s
 
 
-def plot_landing(s: dict[str, Any], *, title: str = "") -> Any:
+def plot_landing(s: dict[str, Any], *, title: str = "") -> Figure:
     """A matplotlib Figure in the style of the paper's Fig. 20, plus the ground track."""
     from matplotlib import pyplot as plt
 

@@ -10,10 +10,14 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from ardrone_autoland.errors import ConfigError
+
+if TYPE_CHECKING:
+    from ardrone_autoland.recorder import ReplayReport
 
 
 @click.command("replay")
@@ -57,10 +61,9 @@ def command(
         sys.exit(1)
 
 
-def _print_report(report: object, truncated: bool, show: int, config_path: Path | None) -> None:
-    from ardrone_autoland.recorder import ReplayReport
-
-    assert isinstance(report, ReplayReport)
+def _print_report(
+    report: ReplayReport, truncated: bool, show: int, config_path: Path | None
+) -> None:
     source = f"config {config_path}" if config_path else "the recorded config"
     click.echo(
         f"replayed {report.ticks} ticks, {report.navdata_samples} navdata samples and "
