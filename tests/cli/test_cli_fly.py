@@ -173,13 +173,24 @@ def test_landing_pad_options_set_the_config_and_the_simulated_pad_from_it() -> N
     assert not plain.landing_pad
 
 
+def test_sim_renders_the_nested_pad_the_detector_looks_for() -> None:
+    from ardrone_autoland.cli.fly import build_config, sim_config_and_scenario
+    from ardrone_autoland.config import landing_pad
+    from ardrone_autoland.sim.scenario import Scenario
+
+    config = build_config(None, None, 7, None, None, pad="nested")
+    config, scenario = sim_config_and_scenario(config, Scenario())
+    assert scenario.landing_pad and scenario.pad_nested and scenario.marker_id == 7
+    assert scenario.pad() == landing_pad(config)
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
         # A real drone: the pad's main marker must be named.
         (["--landing-pad"], "marker.marker_id: a landing pad"),
-        # The simulator has no nested marker to draw.
-        (["--sim", "--nested-pad", "--marker-id", "7"], "cannot render the 'nested' pad"),
+        # The simulator's default marker 0 has no room for the nested marker.
+        (["--sim", "--nested-pad"], "no 2x2 square of white cells"),
         (["--sim", "--landing-pad", "--marker-id", "105"], "small pad marker"),
     ],
 )

@@ -69,6 +69,7 @@ _SHARED_WITH_SCENARIO = {
     "--marker-size-m",
     "--marker-dictionary",
     "--landing-pad",
+    "--pad-nested",
     "--pad-small-size-m",
     "--pad-first-small-id",
 }
@@ -287,7 +288,7 @@ def sim_config_and_scenario(
     The config is the one source: the scenario takes its marker id, size, dictionary and
     pad parameters. A pad needs its main marker's id; without ``--marker-id`` that is the
     simulator's marker. Raises ConfigError when the simulator cannot draw the pad the
-    detector would look for (the nested marker: the Scenario has no knob for it).
+    detector would look for (e.g. a nested pad on a marker with no room for the nested one).
     """
     marker = config.marker
     if marker.pad != "none" and marker.marker_id < 0:
@@ -297,6 +298,7 @@ def sim_config_and_scenario(
         "marker_size_m": marker.marker_size_m,
         "marker_dictionary": marker.dictionary,
         "landing_pad": marker.pad != "none",
+        "pad_nested": marker.pad == "nested",
         "pad_small_size_m": marker.pad_small_size_m,
         "pad_first_small_id": marker.pad_first_small_id,
     }
@@ -309,7 +311,7 @@ def sim_config_and_scenario(
     if pad_from_config(config) != scenario.pad():
         raise ConfigError(
             "marker.pad",
-            f"the simulator cannot render the {marker.pad!r} pad (only the ring of --landing-pad)",
+            f"the simulator cannot render the {marker.pad!r} pad the detector would look for",
         )
     return config, scenario
 
