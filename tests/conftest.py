@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import structlog
 
 ROOT = Path(__file__).resolve().parents[1]
 # The team's shared fixtures sit beside the checkout (../shared/fixtures), in CI too.
@@ -16,3 +18,11 @@ def fixtures_dir() -> Path:
     if not SHARED_FIXTURES.is_dir():
         pytest.fail(f"real fixtures not found at {SHARED_FIXTURES}")
     return SHARED_FIXTURES
+
+
+@pytest.fixture(autouse=True)
+def _structlog_defaults() -> Iterator[None]:
+    # CLI commands run in-process (CliRunner) configure structlog globally, e.g. filtering
+    # below INFO; put the defaults back so no test sees another test's logging set-up.
+    yield
+    structlog.reset_defaults()

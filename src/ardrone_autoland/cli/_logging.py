@@ -27,5 +27,7 @@ def configure_logging(*, json_lines: bool | None = None, level: int = logging.IN
         ],
         wrapper_class=structlog.make_filtering_bound_logger(level),
         logger_factory=structlog.PrintLoggerFactory(file=sys.stderr),
-        cache_logger_on_first_use=True,
+        # Not cached: commands also run in-process (click's CliRunner, library users), and
+        # a cached logger would ignore any later configuration such as capture_logs().
+        cache_logger_on_first_use=False,
     )
