@@ -376,3 +376,21 @@ def test_latency_and_lag_make_a_plain_p_controller_overshoot_but_slicing_converg
     assert p_overshoot > 0.3  # sails well past the target (lag + latency + light drag)
     assert sliced_overshoot < 0.08
     assert sliced_error < 0.06  # ends within the paper's 5 cm box, give or take drift
+
+
+def test_an_airborne_start_carries_a_take_off_trim_error() -> None:
+    # A scenario that starts in the air must fly like a drone that took off: with the
+    # per-flight trim error, the same for the fake drone and the harness (seeded).
+    import statistics
+
+    from ardrone_autoland.sim.fake_drone import initial_state
+    from ardrone_autoland.sim.scenario import Scenario
+
+    states = [initial_state(Scenario(seed=s, start_airborne=True)) for s in range(200)]
+    pitch = [st.trim_error_rad[0] for st in states]
+    roll = [st.trim_error_rad[1] for st in states]
+    std = Scenario().dynamics.trim_error_std_rad
+    assert statistics.pstdev(pitch) == pytest.approx(std, rel=0.2)
+    assert statistics.pstdev(roll) == pytest.approx(std, rel=0.2)
+    again = initial_state(Scenario(seed=7, start_airborne=True))
+    assert again.trim_error_rad == states[7].trim_error_rad

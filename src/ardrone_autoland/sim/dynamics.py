@@ -224,8 +224,13 @@ class SimState:
         *,
         battery_pct: float = 100.0,
         time_s: float = 0.0,
+        trim_error_rad: Vec2 = (0.0, 0.0),
     ) -> SimState:
-        """A drone already hovering at ``position_m`` (scenarios that start in the air)."""
+        """A drone already hovering at ``position_m`` (scenarios that start in the air).
+
+        A real drone in the air has taken off with some trim error: pass one from
+        :func:`draw_trim_error` so an airborne start flies like one that took off.
+        """
         return cls(
             position_m=(float(position_m[0]), float(position_m[1]), float(position_m[2])),
             yaw_rad=wrap_angle(yaw_rad),
@@ -234,6 +239,7 @@ class SimState:
             time_s=time_s,
             state_since_s=time_s,
             active=HOVER_COMMAND,
+            trim_error_rad=trim_error_rad,
         )
 
     @property
@@ -369,11 +375,7 @@ def _transitions(state: SimState, params: DynamicsParams, rng: np.random.Generat
     low_battery = state.battery_pct <= params.battery_land_pct
     if cs is CtrlState.LANDED:
         if cmd.fly and not low_battery:
-            trim = (
-                params.trim_error_std_rad * float(rng.standard_normal()),
-                params.trim_error_std_rad * float(rng.standard_normal()),
-            )
-            state = replace(state, trim_error_rad=trim)
+            state = replace(state, trim_error_rad=draw_trim_error(params, rng))
             return _set_state(state, CtrlState.TRANS_TAKEOFF, now)
         return state
     if cs in (CtrlState.HOVERING, CtrlState.FLYING):
@@ -557,6 +559,14 @@ def _integrate(
         battery_pct=battery,
         gust_m_s=(gx, gy),
         hover_drift_m_s=(dx, dy),
+    )
+
+
+def draw_trim_error(params: DynamicsParams, rng: np.random.Generator) -> Vec2:
+    """The per-flight attitude trim error (theta, phi) a take-off leaves the drone with."""
+    return (
+        params.trim_error_std_rad * float(rng.standard_normal()),
+        params.trim_error_std_rad * float(rng.standard_normal()),
     )
 
 

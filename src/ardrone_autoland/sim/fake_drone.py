@@ -35,7 +35,13 @@ import structlog
 from ardrone_autoland.protocol import at
 from ardrone_autoland.sim import navdata_out
 from ardrone_autoland.sim.commands import CommandState
-from ardrone_autoland.sim.dynamics import CtrlState, DynamicsParams, SimState, step
+from ardrone_autoland.sim.dynamics import (
+    CtrlState,
+    DynamicsParams,
+    SimState,
+    draw_trim_error,
+    step,
+)
 from ardrone_autoland.sim.render import bottom_camera_rotation_world, front_camera_rotation_world
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorState, measure
@@ -137,7 +143,8 @@ def markers_of(scenario: Scenario) -> tuple[MarkerTruth, ...]:
 def initial_state(scenario: Scenario) -> SimState:
     position = scenario.start_position()
     if scenario.start_airborne:
-        return SimState.hovering(position, scenario.start_yaw_rad)
+        trim = draw_trim_error(scenario.dynamics, scenario.rng("trim"))
+        return SimState.hovering(position, scenario.start_yaw_rad, trim_error_rad=trim)
     return SimState.initial(position, scenario.start_yaw_rad)
 
 

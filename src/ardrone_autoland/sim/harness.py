@@ -314,7 +314,10 @@ def run_trial(scenario: Scenario, config: HarnessConfig | None = None) -> TrialR
     rng_dyn = scenario.rng("dynamics")
     rng_sensors = scenario.rng("sensors")
     start = scenario.start_position()
-    truth = dynamics.SimState.hovering(start, scenario.start_yaw_rad)
+    # Airborne like a drone that took off: with its per-flight trim error (the fake drone
+    # does the same), which slicing's hover halts absorb and progressive commands do not.
+    trim = dynamics.draw_trim_error(params, scenario.rng("trim"))
+    truth = dynamics.SimState.hovering(start, scenario.start_yaw_rad, trim_error_rad=trim)
     sensor_state = sensors.SensorState()
     firmware = CommandState(com_watchdog_s=scenario.com_watchdog_s, params=params)
     seq = 1
