@@ -163,7 +163,7 @@ def test_marker_lost_hovers_then_searches() -> None:
     "phase", [Phase.APPROACH, Phase.SEARCH, Phase.CENTER, Phase.ALIGN, Phase.DESCEND]
 )
 def test_global_aborts(phase: Phase, kw: dict[str, object], reason: str) -> None:
-    cmd, s = step(at(phase, 4.0), obs(5.0, fix_s=4.95, **kw), CFG)
+    cmd, s = step(at(phase, 4.0), obs(5.0, fix_s=4.95, **kw), CFG)  # type: ignore[arg-type]
     assert s.phase is Phase.ABORT and s.reason == reason
     assert cmd == Command(land=True)
 

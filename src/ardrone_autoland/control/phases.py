@@ -57,6 +57,14 @@ class ControllerConfig:
     # ALIGN / DESCEND hold the centre with a gentle proportional velocity set-point.
     hold_kp: float = 1.0
     hold_max_speed_m_s: float = 0.08
+    # The velocity integral also runs while holding the centre in ALIGN / DESCEND: it
+    # learns the per-flight trim error, which a P hold turns into a 2-4 cm steady offset
+    # (20 calm trials with the trim error: 1.86 -> 1.18 cm mean, with the gate).
+    hold_integral: bool = True
+    # Gusts: once the descent has been pushed off the centre (ControllerState.gusty), the
+    # hold's velocity loop uses this gain instead of velocity_kp. Stiffer from the start
+    # cost 0.3-0.7 cm in still air (it rings with the 100 ms command latency).
+    hold_velocity_kp: float = 1.6
     yaw_pid: PidConfig = YAW_PID
     altitude_pid: PidConfig = ALTITUDE_PID
     # The paper descends towards z = 0, which slows down to a crawl near the floor; aiming
@@ -70,6 +78,31 @@ class ControllerConfig:
     # height): keep descending on the filter instead of searching.
     blind_altitude_m: float = 0.4
     min_descent_gaz: float = 0.0  # 0 = the paper's pure PID; e.g. 0.25 = at least 25 %
+    # The gate before the blind end of the descent (measured in 0.2 m/s gusts: the old
+    # rule cut the motors anywhere inside the 5 cm tolerance, on an estimate that had
+    # coasted for seconds while the descent paused below the blind altitude, and a quarter
+    # of the landings ended 5-7 cm off). The descent waits at gate_altitude_m, where the
+    # marker is still seen, until the position predicted gate_lead_s ahead (the command
+    # latency plus the 0.2 s fall) is within gate_tolerance_m; then it commits: it goes
+    # through the blind band at blind_descent_gaz or faster without pausing (a pause only
+    # lets the estimate drift) and cuts the motors at the touchdown height. After
+    # gate_max_wait_s the gate falls back to the loose over-centre test. gate_altitude_m
+    # = 0 disables the gate (the previous behaviour).
+    gate_altitude_m: float = 0.55
+    gate_tolerance_m: float = 0.02
+    gate_lead_s: float = 0.3
+    gate_max_wait_s: float = 8.0
+    # Committed, the motors are cut only when the landing point (the position predicted
+    # gate_lead_s ahead) is within touchdown_tolerance_m; else the descent holds just
+    # above the touchdown height, for up to touchdown_max_wait_s after the gate.
+    touchdown_tolerance_m: float = 0.035
+    touchdown_max_wait_s: float = 3.0
+    # The hold happens this far above the touchdown height: the climb rate lags gaz by
+    # ~0.3 s, so a hold started lower sinks towards the ground effect.
+    touchdown_hold_margin_m: float = 0.05
+    gate_integral: bool = True  # the velocity integral runs while waiting at the gate
+    gate_in_calm: bool = True  # False: the gate only once gusts pushed the descent off
+    blind_descent_gaz: float = 0.6
     # Velocity loop turning a world velocity set-point into PCMD tilt:
     # tilt = ff * v_des + kp * (v_des - v), in PCMD units per m/s, limited to max_tilt.
     velocity_ff: float = 0.25
@@ -113,10 +146,17 @@ class ControllerState:
     transitions: int = 0
     velocity_integral: tuple[float, float] = (0.0, 0.0)  # world-frame PCMD bias
     active_halt: bool = False
+    gate_since_s: float | None = None  # DESCEND reached the gate altitude at this time
+    gusty: bool = False  # the descent was pushed off the centre: stiffer hold from now on
+    committed_s: float | None = None  # passed the gate then: the descent goes on to touchdown
 
     @property
     def done(self) -> bool:
         return self.phase.terminal
+
+    @property
+    def committed(self) -> bool:
+        return self.committed_s is not None
 
 
 def marker_seen(obs: Observation, config: ControllerConfig) -> bool:
@@ -162,6 +202,8 @@ def enter(
         yaw_pid=PidState() if phase is not state.phase else state.yaw_pid,
         altitude_pid=PidState(),
         transitions=state.transitions + 1,
+        gate_since_s=None,
+        committed_s=None,
     )
 
 
@@ -219,7 +261,13 @@ def transition(
     blind = phase is Phase.DESCEND and z < config.blind_altitude_m
     aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
     if blind:
-        if z < config.touchdown_altitude_m and aligned and over_centre(obs, config):
+        # Committed at the gate: the position was checked where it could still be seen;
+        # waiting down here for a blind estimate to agree would only let it drift.
+        placed = over_centre(obs, config)
+        if gate_enabled(config, state):
+            late = bottom_wait_over(state, obs, config)
+            placed = landing_point_ok(obs, config) or (late and placed)
+        if z < config.touchdown_altitude_m and aligned and placed:
             return enter(state, Phase.TOUCHDOWN, now)
         return state
     if unseen_s > config.marker_lost_s:
@@ -253,6 +301,55 @@ def over_centre(obs: Observation, config: ControllerConfig) -> bool:
     vx, vy, _ = obs.estimate.velocity_m_s
     slow = math.hypot(vx, vy) < 2.0 * config.settle_speed_m_s
     return abs(ex) < config.center_tolerance_m and abs(ey) < config.center_tolerance_m and slow
+
+
+def gate_enabled(config: ControllerConfig, state: ControllerState) -> bool:
+    """The gate applies once gusts have pushed the descent off the centre (``gusty``): in
+    calm air the P hold settles off the centre by the trim error over / kp (2-4 cm in
+    a few tenths of a second, measured), so a wait at the gate cost accuracy there
+    (0.9 -> 1.5-2 cm mean over 20 trials) while the old descent lands within ~1 cm."""
+    wanted = state.gusty or config.gate_in_calm
+    return wanted and config.gate_altitude_m > config.blind_altitude_m
+
+
+def bottom_wait_over(state: ControllerState, obs: Observation, config: ControllerConfig) -> bool:
+    """Waited ``touchdown_max_wait_s`` since the gate (committed, or reached) for a good
+    landing point: from then on the loose over-centre test is enough to touch down."""
+    since = state.committed_s if state.committed_s is not None else state.gate_since_s
+    return since is None or obs.time_s - since > config.touchdown_max_wait_s
+
+
+def landing_point(obs: Observation, config: ControllerConfig) -> tuple[float, float]:
+    """Where the drone would land if the motors were cut now: the estimate ``gate_lead_s``
+    ahead (the command latency plus the 0.2 s fall) at the current velocity."""
+    x, y, _ = obs.estimate.position_m
+    vx, vy, _ = obs.estimate.velocity_m_s
+    return x + vx * config.gate_lead_s, y + vy * config.gate_lead_s
+
+
+def landing_point_ok(obs: Observation, config: ControllerConfig) -> bool:
+    """The landing point within ``touchdown_tolerance_m``, and not sliding (the lead is a
+    straight-line guess: at speed it is not worth much)."""
+    vx, vy, _ = obs.estimate.velocity_m_s
+    slow = math.hypot(vx, vy) < 2.0 * config.settle_speed_m_s
+    return slow and math.hypot(*landing_point(obs, config)) < config.touchdown_tolerance_m
+
+
+def gate_open(obs: Observation, config: ControllerConfig) -> bool:
+    """Tightly over the centre where it will land: the position predicted ``gate_lead_s``
+    ahead within ``gate_tolerance_m``, slow, aligned, with a fresh marker fix."""
+    x, y, _ = obs.estimate.position_m
+    vx, vy, _ = obs.estimate.velocity_m_s
+    px, py = landing_point(obs, config)
+    slow = math.hypot(vx, vy) < 2.0 * config.settle_speed_m_s
+    aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
+    return (
+        marker_seen(obs, config)
+        and slow
+        and aligned
+        and math.hypot(x, y) < config.gate_tolerance_m
+        and math.hypot(px, py) < config.gate_tolerance_m
+    )
 
 
 def is_centred_loose(obs: Observation, config: ControllerConfig) -> bool:

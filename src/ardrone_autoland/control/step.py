@@ -12,7 +12,11 @@ from dataclasses import replace
 from ardrone_autoland.control.phases import (
     ControllerConfig,
     ControllerState,
+    bottom_wait_over,
+    gate_enabled,
+    gate_open,
     horizontal_error,
+    landing_point_ok,
     marker_seen,
     over_centre,
     transition,
@@ -41,22 +45,16 @@ def velocity_to_tilt(
     yaw_rad: float,
     config: ControllerConfig,
     bias_world: tuple[float, float] = (0.0, 0.0),
+    kp: float | None = None,
 ) -> tuple[float, float]:
     """PCMD ``(roll, pitch)`` that drive the world velocity towards ``v_des_world``.
 
     ``tilt = ff * v_des + kp * (v_des - v) + bias`` per world axis, then rotated into the
     heading frame; ``bias`` is the velocity loop's integral (trim error, wind).
     """
-    ax = (
-        config.velocity_ff * v_des_world[0]
-        + config.velocity_kp * (v_des_world[0] - v_world[0])
-        + bias_world[0]
-    )
-    ay = (
-        config.velocity_ff * v_des_world[1]
-        + config.velocity_kp * (v_des_world[1] - v_world[1])
-        + bias_world[1]
-    )
+    k = config.velocity_kp if kp is None else kp
+    ax = config.velocity_ff * v_des_world[0] + k * (v_des_world[0] - v_world[0]) + bias_world[0]
+    ay = config.velocity_ff * v_des_world[1] + k * (v_des_world[1] - v_world[1]) + bias_world[1]
     forward, right = world_to_heading(ax, ay, yaw_rad)
     # PCMD pitch < 0 flies forward, roll > 0 flies right (geometry.py).
     return _clamp(right, config.max_tilt), _clamp(-forward, config.max_tilt)
@@ -100,13 +98,25 @@ def _move(
     bx, by = state.velocity_integral
     # Only once the wind has been detected (see adaptive_halt): without wind, the
     # integral would mostly learn the optical-flow bias of the velocity estimate.
-    integrate = integrate and state.active_halt
+    holding = state.phase in (Phase.ALIGN, Phase.DESCEND) and config.hold_integral
+    # Waiting at the gate: a P hold settles off the centre by trim / kp (measured: 4.5 cm
+    # for 3 s in still air), which a 2 cm gate never accepts; the integral removes it.
+    waiting = (
+        state.phase is Phase.DESCEND
+        and config.gate_integral
+        and state.gate_since_s is not None
+        and state.committed_s is None
+    )
+    holding = holding or waiting
+    integrate = integrate and (state.active_halt or holding)
     if integrate and state.last_time_s is not None and config.velocity_ki > 0.0:
         dt = min(0.1, max(0.0, obs.time_s - state.last_time_s))
         lim = config.velocity_integral_limit
         bx = _clamp(bx + config.velocity_ki * (v_des[0] - vx) * dt, lim)
         by = _clamp(by + config.velocity_ki * (v_des[1] - vy) * dt, lim)
-    roll, pitch = velocity_to_tilt(v_des, (vx, vy), obs.estimate.yaw_rad, config, (bx, by))
+    holding_centre = state.phase in (Phase.ALIGN, Phase.DESCEND)
+    kp = config.hold_velocity_kp if holding_centre and state.gusty else None
+    roll, pitch = velocity_to_tilt(v_des, (vx, vy), obs.estimate.yaw_rad, config, (bx, by), kp)
     return Command.move(roll, pitch, gaz, yaw), replace(state, velocity_integral=(bx, by))
 
 
@@ -199,8 +209,33 @@ def _command(
     aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
     if not aligned and obs.estimate.position_m[2] < config.blind_altitude_m:
         gaz = 0.0  # do not touch down misaligned: wait for the yaw PID
-    if not over_centre(obs, config):
+    z = obs.estimate.position_m[2]
+    if not state.gusty and not over_centre(obs, config):
+        # Pushed off the centre after having been centred: gusts. Hold it stiffer, and
+        # land through the gate from now on.
+        state = replace(state, gusty=True)
+    gate = gate_enabled(config, state)
+    low = z < config.touchdown_altitude_m + config.touchdown_hold_margin_m
+    if gate and low and not landing_point_ok(obs, config):
+        # Would land off the centre: hold just above the ground effect while the hold
+        # loop recentres, up to touchdown_max_wait_s (then the over-centre test decides).
+        if not bottom_wait_over(state, obs, config) or not over_centre(obs, config):
+            gaz = 0.0
+    elif state.committed_s is not None:
+        if z < config.blind_altitude_m and aligned:
+            gaz = min(gaz, -config.blind_descent_gaz)  # through the blind band quickly
+    elif not over_centre(obs, config):
         gaz = 0.0  # pushed off the centre (a gust): hold the height until back over it
+    elif gate and config.blind_altitude_m <= z < config.gate_altitude_m:
+        # (Below the blind altitude uncommitted, e.g. overshooting the gate, the gate
+        # could never open on a fresh fix: the over-centre test above decides there.)
+        since = now if state.gate_since_s is None else state.gate_since_s
+        late = now - since > config.gate_max_wait_s
+        if gate_open(obs, config) or late:
+            state = replace(state, gate_since_s=since, committed_s=now)
+        else:
+            state = replace(state, gate_since_s=since)
+            gaz = 0.0  # wait at the gate until the landing point is tight
     if aligned:
         yaw = 0.0
     return _move(_hold(obs, config), obs, config, gaz, yaw, state)
