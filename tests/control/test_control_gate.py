@@ -158,3 +158,25 @@ def test_hold_velocity_gain_is_used_only_while_holding_the_centre() -> None:
     # Pushed 7 cm off while descending: gusty from then on (kept across phases).
     _, s = step(descending(gusty=False), obs(5.0, (0.07, 0.0, 1.0), fix_s=4.95), stiff)
     assert s.gusty and enter(s, Phase.CENTER, 5.1).gusty
+
+
+def test_a_blind_wait_is_bounded_then_it_lands() -> None:
+    # Blind at 0.22 m, the estimate 6 cm off (outside even the 5 cm test): it holds...
+    s = descending(committed_s=5.0)
+    o = obs(6.0, (0.06, 0.0, 0.22))
+    cmd, s2 = step(s, o, CFG)
+    assert s2.phase is Phase.DESCEND and cmd.gaz == 0.0
+    # ...but not for ever: hovering blind only lets the estimate drift (measured at 300 ms
+    # command latency: 50 s, 35-45 cm, timeout). After touchdown_max_wait_s it descends...
+    late = 5.0 + CFG.touchdown_max_wait_s + 0.1
+    cmd, s3 = step(s, obs(late, (0.06, 0.0, 0.3)), CFG)
+    assert s3.phase is Phase.DESCEND and cmd.gaz < 0.0
+    # ...and touches down below the touchdown height.
+    _, s4 = step(s3, obs(late + 0.1, (0.06, 0.0, 0.19)), CFG)
+    assert s4.phase is Phase.TOUCHDOWN
+    # Uncommitted, pushed off the centre in the blind band: the pause is bounded too.
+    u = descending(gate_since_s=5.0)
+    cmd, _ = step(u, obs(6.0, (0.07, 0.0, 0.3)), CFG)
+    assert cmd.gaz == 0.0
+    cmd, _ = step(u, obs(late, (0.07, 0.0, 0.3)), CFG)
+    assert cmd.gaz < 0.0

@@ -94,7 +94,8 @@ class ControllerConfig:
     gate_max_wait_s: float = 8.0
     # Committed, the motors are cut only when the landing point (the position predicted
     # gate_lead_s ahead) is within touchdown_tolerance_m; else the descent holds just
-    # above the touchdown height, for up to touchdown_max_wait_s after the gate.
+    # above the touchdown height, for up to touchdown_max_wait_s after the gate (then
+    # it lands anyway: hovering blind only lets the estimate drift).
     touchdown_tolerance_m: float = 0.035
     touchdown_max_wait_s: float = 3.0
     # The hold happens this far above the touchdown height: the climb rate lags gaz by
@@ -265,8 +266,8 @@ def transition(
         # waiting down here for a blind estimate to agree would only let it drift.
         placed = over_centre(obs, config)
         if gate_enabled(config, state):
-            late = bottom_wait_over(state, obs, config)
-            placed = landing_point_ok(obs, config) or (late and placed)
+            # After touchdown_max_wait_s blind, land anyway: hovering blind only drifts.
+            placed = landing_point_ok(obs, config) or bottom_wait_over(state, obs, config)
         if z < config.touchdown_altitude_m and aligned and placed:
             return enter(state, Phase.TOUCHDOWN, now)
         return state
@@ -314,8 +315,10 @@ def gate_enabled(config: ControllerConfig, state: ControllerState) -> bool:
 
 def bottom_wait_over(state: ControllerState, obs: Observation, config: ControllerConfig) -> bool:
     """Waited ``touchdown_max_wait_s`` since the gate (committed, or reached) for a good
-    landing point: from then on the loose over-centre test is enough to touch down."""
+    landing point: from then on a blind descent no longer waits (it lands)."""
     since = state.committed_s if state.committed_s is not None else state.gate_since_s
+    if since is None:
+        since = state.phase_since_s  # DESCEND began below the gate (recentred down low)
     return since is None or obs.time_s - since > config.touchdown_max_wait_s
 
 

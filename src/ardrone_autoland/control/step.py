@@ -216,16 +216,20 @@ def _command(
         state = replace(state, gusty=True)
     gate = gate_enabled(config, state)
     low = z < config.touchdown_altitude_m + config.touchdown_hold_margin_m
+    # Blind, a wait is bounded: measured at 300 ms command latency, an unbounded one
+    # hovered blind for 50 s while the estimate drifted 35-45 cm (timeout).
+    late = gate and bottom_wait_over(state, obs, config)
     if gate and low and not landing_point_ok(obs, config):
         # Would land off the centre: hold just above the ground effect while the hold
-        # loop recentres, up to touchdown_max_wait_s (then the over-centre test decides).
-        if not bottom_wait_over(state, obs, config) or not over_centre(obs, config):
+        # loop recentres, up to touchdown_max_wait_s (then it lands anyway).
+        if not late:
             gaz = 0.0
     elif state.committed_s is not None:
         if z < config.blind_altitude_m and aligned:
             gaz = min(gaz, -config.blind_descent_gaz)  # through the blind band quickly
     elif not over_centre(obs, config):
-        gaz = 0.0  # pushed off the centre (a gust): hold the height until back over it
+        if not (late and z < config.blind_altitude_m):
+            gaz = 0.0  # pushed off the centre (a gust): hold the height until back over it
     elif gate and config.blind_altitude_m <= z < config.gate_altitude_m:
         # (Below the blind altitude uncommitted, e.g. overshooting the gate, the gate
         # could never open on a fresh fix: the over-centre test above decides there.)
