@@ -42,6 +42,7 @@ from ardrone_autoland.sim.dynamics import (
     draw_trim_error,
     step,
 )
+from ardrone_autoland.sim.faults import NavdataFaults
 from ardrone_autoland.sim.render import bottom_camera_rotation_world, front_camera_rotation_world
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorState, measure
@@ -243,7 +244,9 @@ class FakeDrone:
         self._rng_dynamics = self.scenario.rng("dynamics")
         self._rng_sensors = self.scenario.rng("sensors")
         self._rng_at = self.scenario.rng("at")
-        self._rng_navdata = self.scenario.rng("navdata")
+        self._navdata_faults = NavdataFaults(
+            self.scenario, self.scenario.rng("navdata"), self.stats
+        )
         self._rng_video = self.scenario.rng("video")
         self._loop: asyncio.AbstractEventLoop | None = None
         self._t0 = 0.0
@@ -253,7 +256,6 @@ class FakeDrone:
         self._navdata_transport: asyncio.DatagramTransport | None = None
         self._navdata_addr: tuple[str, int] | None = None
         self._navdata_sequence = 0
-        self._navdata_held: bytes | None = None
         self._video_writer: asyncio.StreamWriter | None = None
         self._control_writers: set[asyncio.StreamWriter] = set()
         self._config_requests_served = 0
@@ -486,34 +488,7 @@ class FakeDrone:
             await asyncio.sleep(max(0.0, next_s - now))
 
     def _emit_navdata(self, packet: bytes) -> None:
-        sc = self.scenario
-        rng = self._rng_navdata
-        # One draw per knob per packet, always in this order, so the fault pattern of a
-        # seed does not depend on which other knobs are set.
-        u_loss, u_corrupt, u_dup, u_reorder, u_jitter = rng.random(5)
-        corrupt_at = int(rng.integers(0, len(packet)))
-        corrupt_xor = int(rng.integers(1, 256))
-        if u_loss < sc.navdata_loss:
-            self.stats.navdata_lost += 1
-            return
-        if u_corrupt < sc.navdata_corruption:
-            buf = bytearray(packet)
-            buf[corrupt_at] ^= corrupt_xor
-            packet = bytes(buf)
-            self.stats.navdata_corrupted += 1
-        out: list[bytes] = [packet]
-        if u_dup < sc.navdata_duplication:
-            out.append(packet)
-            self.stats.navdata_duplicated += 1
-        if self._navdata_held is not None:
-            # The held-back packet goes out after the newer one: reordered.
-            out.append(self._navdata_held)
-            self._navdata_held = None
-        elif u_reorder < sc.navdata_reorder:
-            self._navdata_held = packet
-            self.stats.navdata_reordered += 1
-            out = out[1:]
-        delay_s = sc.navdata_latency_s + sc.navdata_jitter_s * float(u_jitter)
+        out, delay_s = self._navdata_faults.apply(packet)
         for datagram in out:
             if delay_s > 0.0 and self._loop is not None:
                 self._loop.call_later(delay_s, self._send_navdata, datagram)

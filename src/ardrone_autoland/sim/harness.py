@@ -59,6 +59,7 @@ from ardrone_autoland.protocol.pave import PaveFramer
 from ardrone_autoland.sim import dynamics, navdata_out, sensors
 from ardrone_autoland.sim.commands import CommandState
 from ardrone_autoland.sim.encoder import PaveVideoSource
+from ardrone_autoland.sim.faults import NavdataFaults
 from ardrone_autoland.sim.scenario import Scenario
 
 log = structlog.get_logger(__name__)
@@ -169,38 +170,13 @@ class _NavdataLink:
     """The fake drone's navdata faults (``FakeDrone._emit_navdata``), in virtual time."""
 
     def __init__(self, scenario: Scenario, stats: FaultStats) -> None:
-        self.sc, self.stats = scenario, stats
-        self.rng = scenario.rng("navdata")
-        self._held: bytes | None = None
+        self.faults = NavdataFaults(scenario, scenario.rng("navdata"), stats)
         self._heap: list[tuple[float, int, bytes]] = []
         self._n = 0
 
     def send(self, now_s: float, packet: bytes) -> None:
-        sc, rng = self.sc, self.rng
-        # The same draws, in the same order, as the fake drone: the same fault pattern.
-        u_loss, u_corrupt, u_dup, u_reorder, u_jitter = rng.random(5)
-        corrupt_at = int(rng.integers(0, len(packet)))
-        corrupt_xor = int(rng.integers(1, 256))
-        if u_loss < sc.navdata_loss:
-            self.stats.navdata_lost += 1
-            return
-        if u_corrupt < sc.navdata_corruption:
-            buf = bytearray(packet)
-            buf[corrupt_at] ^= corrupt_xor
-            packet = bytes(buf)
-            self.stats.navdata_corrupted += 1
-        out = [packet]
-        if u_dup < sc.navdata_duplication:
-            out.append(packet)
-            self.stats.navdata_duplicated += 1
-        if self._held is not None:
-            out.append(self._held)
-            self._held = None
-        elif u_reorder < sc.navdata_reorder:
-            self._held = packet
-            self.stats.navdata_reordered += 1
-            out = out[1:]
-        due = now_s + sc.navdata_latency_s + sc.navdata_jitter_s * float(u_jitter)
+        out, delay_s = self.faults.apply(packet)
+        due = now_s + delay_s
         for datagram in out:
             self._n += 1
             heapq.heappush(self._heap, (due, self._n, datagram))
