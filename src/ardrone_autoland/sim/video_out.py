@@ -21,11 +21,6 @@ WIDTH_PX = 640
 HEIGHT_PX = 360  # the 2.0 streams 640x360 (encoded as 640x368 macroblocks)
 
 
-def scene_of(scenario: Scenario) -> Scene:
-    """The rendered world of a scenario (:meth:`Scenario.scene`)."""
-    return scenario.scene()
-
-
 class RendererCache:
     """The renderers of one scene, built once (0.2-0.3 s of texture preparation each)
     and shared by the video connections that follow one another.
@@ -64,7 +59,7 @@ class VideoPipeline:
     ) -> None:
         self.scenario = scenario
         if renderers is None:
-            renderers = RendererCache(scene_of(scenario), bottom_camera)
+            renderers = RendererCache(scenario.scene(), bottom_camera)
         self.renderers = renderers
         self.scene = renderers.scene
         # A fresh encoder per connection: its first frame is an IDR with SPS and PPS.
