@@ -22,7 +22,6 @@ import structlog
 
 from ardrone_autoland import clock
 from ardrone_autoland.control import ControllerConfig, ControllerState, Observation, step
-from ardrone_autoland.control.pilot import nav_reading_from_navdata
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.estimation import (
     EstimatorParams,
@@ -37,6 +36,7 @@ from ardrone_autoland.protocol.navdata import CtrlState
 from ardrone_autoland.sim.fake_drone import FakeDrone
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.vision import CameraModel, MarkerDetector
+from ardrone_autoland.wire import nav_reading_from_navdata
 
 # An application configures logging; keep the library's info lines out of the output.
 structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))

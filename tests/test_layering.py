@@ -21,7 +21,13 @@ _NUMERIC_CORE = (
     "ardrone_autoland.drone",
     "ardrone_autoland.mission",
     "ardrone_autoland.sim",
+    "ardrone_autoland.groundstation",
+    "ardrone_autoland.bench",
 )
+
+# Layers whose rule is about what runs: an import for annotations only is allowed (the
+# core names vision's MarkerObservation in its signatures, never loads OpenCV).
+_RUNTIME_ONLY = {"groundstation"}
 
 # layer -> modules it must never import (prefix match)
 FORBIDDEN: dict[str, tuple[str, ...]] = {
@@ -51,9 +57,38 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
         "ardrone_autoland.mission",
         "ardrone_autoland.sim",
     ),
-    "estimation": _NUMERIC_CORE,
-    "control": _NUMERIC_CORE,
+    "estimation": (*_NUMERIC_CORE, "ardrone_autoland.protocol"),
+    # Wire conversions belong to the adapters (wire.py), not to the controller.
+    "control": (*_NUMERIC_CORE, "ardrone_autoland.protocol", "ardrone_autoland.wire"),
+    # The ground-station core: pure, time passed in; the adapters own every channel.
+    "groundstation": (
+        *(p for p in _NUMERIC_CORE if p != "ardrone_autoland.groundstation"),
+        "threading",
+        "concurrent",
+        "structlog",
+        "ardrone_autoland.clock",
+        "ardrone_autoland.vision",
+        "ardrone_autoland.detection",
+        "ardrone_autoland.recorder",
+    ),
+    # The simulator is the drone: a fake built on the client's own code would share its
+    # bugs, so it never imports the ground station or anything of the client's.
     "sim": (
+        "ardrone_autoland.transport",
+        "ardrone_autoland.drone",
+        "ardrone_autoland.mission",
+        "ardrone_autoland.cli",
+        "ardrone_autoland.control",
+        "ardrone_autoland.estimation",
+        "ardrone_autoland.groundstation",
+        "ardrone_autoland.bench",
+        "ardrone_autoland.wire",
+        "ardrone_autoland.detection",
+    ),
+    # The virtual-time adapter flies the core, not the asyncio client.
+    "bench": (
+        "asyncio",
+        "socket",
         "ardrone_autoland.transport",
         "ardrone_autoland.drone",
         "ardrone_autoland.mission",
@@ -64,10 +99,23 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
 }
 
 
-def _imports(path: Path) -> set[str]:
+def _type_only(tree: ast.AST) -> set[ast.AST]:
+    """The nodes inside ``if TYPE_CHECKING:`` blocks: imports for annotations only."""
+    nodes: set[ast.AST] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            for child in node.body:
+                nodes.update(ast.walk(child))
+    return nodes
+
+
+def _imports(path: Path, *, runtime_only: bool = False) -> set[str]:
     tree = ast.parse(path.read_text(), filename=str(path))
+    skip = _type_only(tree) if runtime_only else set()
     names: set[str] = set()
     for node in ast.walk(tree):
+        if node in skip:
+            continue
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
@@ -87,7 +135,7 @@ def test_layer_imports_point_downward(layer: str) -> None:
     bad = [
         f"{f.relative_to(PKG)} imports {name}"
         for f in files
-        for name in sorted(_imports(f))
+        for name in sorted(_imports(f, runtime_only=layer in _RUNTIME_ONLY))
         if any(name == p or name.startswith(p + ".") for p in FORBIDDEN[layer])
     ]
     assert not bad, "\n".join(bad)

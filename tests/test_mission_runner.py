@@ -1,4 +1,4 @@
-"""run_landing in-process against the fake drone, and the runner's pure helpers."""
+"""run_landing in-process against the fake drone, and the pure helpers it runs on."""
 
 from __future__ import annotations
 
@@ -6,7 +6,6 @@ import asyncio
 import dataclasses
 import math
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -16,9 +15,9 @@ from ardrone_autoland.control import LAND_COMMAND, Phase
 from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.estimation import NavReading
+from ardrone_autoland.groundstation import GroundStation, attitude_at
 from ardrone_autoland.mission import (
     MissionUpdate,
-    _Runner,
     describe_abort,
     make_detector,
     preflight_problem,
@@ -46,43 +45,37 @@ def _reading(t: float, **kw: Any) -> NavReading:
     return NavReading(**base)  # type: ignore[arg-type]
 
 
-def _runner(config: LandingConfig | None = None) -> _Runner:
-    return _Runner(
-        drone=None,
-        config=config or LandingConfig(),
-        recorder=None,
-        on_update=None,
-        controller=None,
-        detector=None,
-        now=lambda: 100.0,
-    )
+def _flying(config: LandingConfig | None = None, psi_rad: float = 0.0) -> GroundStation:
+    """A core that took over a hovering drone at t = 100 s and started its pilot."""
+    core = GroundStation(config or LandingConfig(), 100.0)
+    core.on_navdata(_reading(100.0, ctrl_state=4, psi_rad=psi_rad), 100.0)
+    core.on_camera_selected(100.0)
+    core.on_navdata(_reading(100.05, ctrl_state=4, psi_rad=psi_rad), 100.05)
+    assert core.flying
+    return core
 
 
 def test_capture_time_uses_the_fastest_frame_as_reference() -> None:
     config = config_from_dict({"mission": {"video_latency_s": 0.1}})
-    r = _runner(config)
+    core = GroundStation(config, 0.0)
     # Drone clock 5000 ms at our 10.0 s: the fastest delivery so far.
-    first = SimpleNamespace(received_s=10.0, timestamp_ms=5000)
-    assert r.capture_time_s(first) == pytest.approx(9.9)
+    assert core.capture_time_s(10.0, 5000) == pytest.approx(9.9)
     # 33 ms later on the drone, but it arrived 80 ms late: moved back by those 80 ms.
-    late = SimpleNamespace(received_s=10.113, timestamp_ms=5033)
-    assert r.capture_time_s(late) == pytest.approx(10.033 - 0.1)
+    assert core.capture_time_s(10.113, 5033) == pytest.approx(10.033 - 0.1)
     # A frame faster than any before becomes the new reference.
-    fast = SimpleNamespace(received_s=10.03, timestamp_ms=5040)
-    assert r.capture_time_s(fast) == pytest.approx(10.03 - 0.1)
-    again = SimpleNamespace(received_s=10.2, timestamp_ms=5100)
-    assert r.capture_time_s(again) == pytest.approx(10.03 + 0.06 - 0.1)
+    assert core.capture_time_s(10.03, 5040) == pytest.approx(10.03 - 0.1)
+    assert core.capture_time_s(10.2, 5100) == pytest.approx(10.03 + 0.06 - 0.1)
 
 
 def test_attitude_for_detection_comes_from_the_reading_nearest_the_capture() -> None:
-    r = _runner()
-    assert r.attitude_at(1.0) is None
-    r.nav_history.extend(
-        [_reading(1.0, theta_rad=0.01, phi_rad=0.02), _reading(1.1, theta_rad=0.05, phi_rad=-0.03)]
-    )
+    assert attitude_at([], 1.0) is None
+    history = [
+        _reading(1.0, theta_rad=0.01, phi_rad=0.02),
+        _reading(1.1, theta_rad=0.05, phi_rad=-0.03),
+    ]
     # geometry: camera roll = -phi, pitch = theta.
-    assert r.attitude_at(1.02) == (-0.02, 0.01)
-    assert r.attitude_at(1.09) == (0.03, 0.05)
+    assert attitude_at(history, 1.02) == (-0.02, 0.01)
+    assert attitude_at(history, 1.09) == (0.03, 0.05)
 
 
 def test_preflight_refuses_emergency_and_low_battery() -> None:
@@ -258,20 +251,18 @@ def test_without_a_marker_id_the_marker_where_the_estimate_expects_it_is_chosen(
     assert select_observation([], marker_id=None, expected_fr_m=None) is None
 
 
-def test_the_runner_locks_onto_the_first_marker_it_fuses() -> None:
+def test_the_core_locks_onto_the_first_marker_it_fuses() -> None:
     observations = _decoy_observations()
     # The user's hint: the marker is right below the take-off point.
-    r = _runner(config_from_dict({"mission": {"target_m": [0.0, 0.0]}}))
-    r.start(100.0, _reading(100.0, psi_rad=0.4))
-    assert r.marker_id is None
-    assert r.choose(observations).marker_id == 0
-    assert r.marker_id == 0
+    core = _flying(config_from_dict({"mission": {"target_m": [0.0, 0.0]}}), psi_rad=0.4)
+    assert core.marker_id is None
+    assert core._choose(observations, 101.0).marker_id == 0
+    assert core.marker_id == 0
     # The decoy alone (the landing marker out of view) is not steered on.
-    assert r.choose([o for o in observations if o.marker_id == 7]) is None
+    assert core._choose([o for o in observations if o.marker_id == 7], 101.1) is None
     # A configured id is used from the start.
-    r7 = _runner(config_from_dict({"marker": {"marker_id": 7}}))
-    r7.start(100.0, _reading(100.0))
-    assert r7.marker_id == 7 and r7.choose(observations).marker_id == 7
+    core7 = _flying(config_from_dict({"marker": {"marker_id": 7}}))
+    assert core7.marker_id == 7 and core7._choose(observations, 101.0).marker_id == 7
 
 
 @pytest.mark.slow

@@ -56,6 +56,11 @@ class MissionConfig:
     # Delay from image capture to reception that the fastest frame still had (encoding,
     # Wi-Fi, decoding); the PaVE timestamps give the extra delay of each slower frame.
     video_latency_s: float = 0.1
+    # Before take-off, decoded frames from the bottom camera must flow: at least this
+    # many, at this rate, within this time; otherwise the take-off is refused.
+    preflight_video_frames: int = 5
+    preflight_video_min_fps: float = 5.0
+    preflight_video_timeout_s: float = 5.0
     # Waiting for the drone to report flying after the takeoff command.
     takeoff_timeout_s: float = 10.0
     # Waiting for the drone to report landed after the land command.

@@ -64,6 +64,8 @@ def to_jsonable(value: Any) -> Any:
     """Dataclasses, enums, numpy arrays and tuples as plain JSON values (NaN -> null)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return {f.name: to_jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, enum.StrEnum):
+        return value.value  # a string by design (AbortReason, FlightPhase)
     if isinstance(value, enum.Enum):
         return value.name
     if isinstance(value, bool | str) or value is None:

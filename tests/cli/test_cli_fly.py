@@ -153,7 +153,8 @@ def test_with_sim_the_known_video_latency_is_used_unless_the_config_sets_it(
 
 
 def test_landing_pad_options_set_the_config_and_the_simulated_pad_from_it() -> None:
-    from ardrone_autoland.cli.fly import build_config, sim_config_and_scenario
+    from ardrone_autoland.bench.world import sim_config_and_scenario
+    from ardrone_autoland.cli.fly import build_config
     from ardrone_autoland.config import landing_pad
     from ardrone_autoland.sim.scenario import Scenario
 
@@ -174,7 +175,8 @@ def test_landing_pad_options_set_the_config_and_the_simulated_pad_from_it() -> N
 
 
 def test_sim_renders_the_nested_pad_the_detector_looks_for() -> None:
-    from ardrone_autoland.cli.fly import build_config, sim_config_and_scenario
+    from ardrone_autoland.bench.world import sim_config_and_scenario
+    from ardrone_autoland.cli.fly import build_config
     from ardrone_autoland.config import landing_pad
     from ardrone_autoland.sim.scenario import Scenario
 

@@ -1,4 +1,4 @@
-"""`autoland bench`: Monte Carlo landings in the socket-free harness (sim/harness.py).
+"""`autoland bench`: Monte Carlo landings in virtual time (:mod:`ardrone_autoland.bench`).
 
 Each trial starts airborne at a random offset (up to ``--max-offset-m``) from the marker,
 at a random height and yaw, and the controller is told the marker position with an error
@@ -16,164 +16,29 @@ from __future__ import annotations
 import json
 import logging
 import math
-import multiprocessing
 import sys
-from collections import Counter
-from dataclasses import asdict, dataclass, replace
+import tomllib
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import click
-import numpy as np
+from click.core import ParameterSource
 
-from ardrone_autoland import clock
+from ardrone_autoland.bench.runner import BenchSpec, one_thread, run_bench
 from ardrone_autoland.cli._logging import configure_logging
-from ardrone_autoland.control import STRATEGIES, ControllerConfig
-from ardrone_autoland.control.pilot import PilotConfig
-from ardrone_autoland.sim.harness import (
-    HarnessConfig,
-    TrialResult,
-    run_trial,
-    trial_position_error,
-    trial_scenario,
-)
+from ardrone_autoland.config import LandingConfig, load_config
+from ardrone_autoland.control import STRATEGIES
+from ardrone_autoland.errors import ConfigError
 from ardrone_autoland.sim.options import scenario_options
 from ardrone_autoland.sim.scenario import Scenario
 
 DEFAULT_VIDEO_LATENCY_S = 0.1
 
 
-@dataclass(frozen=True, slots=True)
-class BenchSpec:
-    """Everything one trial needs (sent to the worker processes)."""
-
-    base: Scenario
-    controller: str = "slicing"
-    max_offset_m: float = 1.0
-    height_range_m: tuple[float, float] = (1.0, 1.5)
-    marker_error_m: float = 0.3
-    wind_m_s: float = 0.0
-    max_time_s: float = 60.0
-
-
-def trial_seed(seed: int, index: int) -> int:
-    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
-
-
-def run_one(spec: BenchSpec, seed: int, index: int) -> TrialResult:
-    """Trial ``index`` of a bench run with ``seed``."""
-    s = trial_seed(seed, index)
-    scenario = trial_scenario(
-        spec.base,
-        s,
-        max_offset_m=spec.max_offset_m,
-        height_range_m=spec.height_range_m,
-        wind_m_s=spec.wind_m_s,
-    )
-    controller = ControllerConfig(strategy=spec.controller)  # type: ignore[arg-type]
-    config = HarnessConfig(
-        pilot=PilotConfig(controller=controller),
-        max_time_s=spec.max_time_s,
-        position_error_m=trial_position_error(s, spec.marker_error_m),
-    )
-    return run_trial(scenario, config)
-
-
 def _worker_init() -> None:
-    # Two cores are shared: one OpenCV / libav thread per worker process.
-    import cv2
-
-    cv2.setNumThreads(1)
+    one_thread()
     configure_logging(level=logging.WARNING)
-
-
-def _work(job: tuple[BenchSpec, int, int]) -> tuple[int, dict[str, Any]]:
-    spec, seed, index = job
-    return index, run_one(spec, seed, index).summary()
-
-
-def _percentile(values: list[float], q: float) -> float | None:
-    return float(np.percentile(values, q)) if values else None
-
-
-def _mean(values: list[float]) -> float | None:
-    return float(np.mean(values)) if values else None
-
-
-def summarize(results: list[dict[str, Any]]) -> dict[str, Any]:
-    n = len(results)
-    ok = [r for r in results if r["success"]]
-    landed = [r for r in results if r["landed"]]
-    errors = [r["final_error_m"] for r in landed]
-    times = [r["landing_time_s"] for r in ok if r["landing_time_s"] is not None]
-    center = [r["phase_time_s"].get("center", 0.0) for r in results]
-    return {
-        "trials": n,
-        "successes": len(ok),
-        "success_rate": len(ok) / n if n else 0.0,
-        "final_error_m": {
-            "mean": _mean(errors),
-            "p95": _percentile(errors, 95),
-            "max": max(errors) if errors else None,
-        },
-        "landing_time_s": {"mean": _mean(times), "p95": _percentile(times, 95)},
-        "center_time_s": {"mean": _mean(center), "p95": _percentile(center, 95)},
-        "center_crossings": {"mean": _mean([float(r["center_crossings"]) for r in results])},
-        "failures": dict(Counter(r["failure"] for r in results if r["failure"])),
-    }
-
-
-def run_bench(
-    spec: BenchSpec, trials: int, seed: int, workers: int, *, progress: bool = True
-) -> dict[str, Any]:
-    """Run ``trials`` trials on ``workers`` processes; the JSON-ready report."""
-    start = clock.monotonic_s()
-    jobs = [(spec, seed, i) for i in range(trials)]
-    results: dict[int, dict[str, Any]] = {}
-    if workers <= 1:
-        _worker_init()
-        it: Any = map(_work, jobs)
-        pool = None
-    else:
-        pool = multiprocessing.get_context("spawn").Pool(workers, initializer=_worker_init)
-        it = pool.imap_unordered(_work, jobs, chunksize=1)
-    try:
-        with click.progressbar(
-            it,
-            length=trials,
-            label=f"{spec.controller} trials",
-            file=sys.stderr,
-            hidden=not progress,
-        ) as bar:
-            for index, summary in bar:
-                results[index] = summary
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
-    wall = clock.monotonic_s() - start
-    ordered = [results[i] for i in range(trials)]
-    report = {
-        "controller": spec.controller,
-        "seed": seed,
-        "workers": workers,
-        **summarize(ordered),
-        "wall_time_s": wall,
-        "scenario": {
-            "command_latency_s": spec.base.dynamics.command_latency_s,
-            "video_latency_s": spec.base.video_latency_s,
-            "navdata_loss": spec.base.navdata_loss,
-            "wind_m_s": spec.wind_m_s,
-            "gust_std_m_s": spec.base.dynamics.gust_std_m_s,
-            "max_offset_m": spec.max_offset_m,
-            "height_range_m": list(spec.height_range_m),
-            "marker_error_m": spec.marker_error_m,
-        },
-        "per_trial": [
-            {"index": i, "seed": trial_seed(seed, i), **r} for i, r in enumerate(ordered)
-        ],
-    }
-    return report
 
 
 def _cm(v: float | None) -> str:
@@ -262,9 +127,26 @@ def format_table(report: dict[str, Any]) -> str:
     help="error of the approximate marker position given to the controller",
 )
 @click.option("--max-time-s", type=float, default=60.0, show_default=True)
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    default=None,
+    help="the ground station's config, as `autoland fly --config` takes it (the bench sets"
+    " the controller strategy, [mission] target_m and the marker from its own options)",
+)
+@click.option(
+    "--processing-latency-ms",
+    type=click.FloatRange(min=0.0),
+    default=30.0,
+    show_default=True,
+    help="decode + detection time on the ground station, in virtual time",
+)
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @scenario_options
+@click.pass_context
 def command(
+    ctx: click.Context,
     scenario: Scenario,
     trials: int,
     seed: int,
@@ -280,6 +162,8 @@ def command(
     max_height_m: float,
     marker_error_m: float,
     max_time_s: float,
+    config_path: Path | None,
+    processing_latency_ms: float,
     progress: bool,
 ) -> None:
     """Monte Carlo landings in virtual time: success rate, final error, landing time."""
@@ -291,13 +175,29 @@ def command(
         dyn = replace(dyn, gust_std_m_s=gust_mps)
     if video_latency_ms is not None:
         video_latency_s = video_latency_ms / 1000.0
-    else:  # the Scenario's 0 means "no extra delay"; a real 2.0 link has about 100 ms
-        video_latency_s = scenario.video_latency_s or DEFAULT_VIDEO_LATENCY_S
+    elif ctx.get_parameter_source("scenario__video_latency_s") is ParameterSource.COMMANDLINE:
+        video_latency_s = scenario.video_latency_s
+    else:  # the fake drone's default is no extra delay; a real 2.0 link has about 100 ms
+        video_latency_s = DEFAULT_VIDEO_LATENCY_S
     base = replace(scenario, dynamics=dyn, video_latency_s=video_latency_s)
     if not 0.0 < min_height_m <= max_height_m:
         raise click.BadParameter("need 0 < --min-height-m <= --max-height-m")
+    landing = LandingConfig()
+    if config_path is not None:
+        try:
+            landing = load_config(config_path)
+        except ConfigError as exc:
+            click.echo(f"config error: {exc}", err=True)
+            sys.exit(2)
+    assume_latency = True
+    if config_path is not None:
+        raw = tomllib.loads(config_path.read_text(encoding="utf-8"))
+        assume_latency = "video_latency_s" not in raw.get("mission", {})
     spec = BenchSpec(
         base=base,
+        landing=landing,
+        assume_video_latency=assume_latency,
+        processing_latency_s=processing_latency_ms / 1000.0,
         controller=controller,
         max_offset_m=max_offset_m,
         height_range_m=(min_height_m, max_height_m),
@@ -305,7 +205,9 @@ def command(
         wind_m_s=wind_mps,
         max_time_s=max_time_s,
     )
-    report = run_bench(spec, trials, seed, workers, progress=progress)
+    report = run_bench(
+        spec, trials, seed, workers, progress=progress, worker_init=_worker_init
+    )
     click.echo(format_table(report))
     if json_path is not None:
         json_path.write_text(json.dumps(report, indent=2, default=_json_default) + "\n")

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import dataclasses
 import math
 import os
 import signal
@@ -186,6 +185,8 @@ def command(
             pad_first_small_id=pad_first_small_id,
         )
         if sim:
+            from ardrone_autoland.bench.world import sim_config_and_scenario
+
             config, scenario = sim_config_and_scenario(config, scenario)
             config = _sim_video_latency(config, config_path, scenario)
         else:
@@ -280,42 +281,6 @@ def build_config(
     return config_from_dict(overrides, base=config) if overrides else config
 
 
-def sim_config_and_scenario(
-    config: LandingConfig, scenario: Scenario
-) -> tuple[LandingConfig, Scenario]:
-    """The simulated world holds the marker (and pad) the config lands on.
-
-    The config is the one source: the scenario takes its marker id, size, dictionary and
-    pad parameters. A pad needs its main marker's id; without ``--marker-id`` that is the
-    simulator's marker. Raises ConfigError when the simulator cannot draw the pad the
-    detector would look for (e.g. a nested pad on a marker with no room for the nested one).
-    """
-    marker = config.marker
-    if marker.pad != "none" and marker.marker_id < 0:
-        config = config_from_dict({"marker": {"marker_id": scenario.marker_id}}, base=config)
-        marker = config.marker
-    changes: dict[str, Any] = {
-        "marker_size_m": marker.marker_size_m,
-        "marker_dictionary": marker.dictionary,
-        "landing_pad": marker.pad != "none",
-        "pad_nested": marker.pad == "nested",
-        "pad_small_size_m": marker.pad_small_size_m,
-        "pad_first_small_id": marker.pad_first_small_id,
-    }
-    if marker.marker_id >= 0:
-        changes["marker_id"] = marker.marker_id
-    try:
-        scenario = dataclasses.replace(scenario, **changes)
-    except ValueError as exc:  # the Scenario's own checks (pad ids, decoy on the pad)
-        raise ConfigError("marker", str(exc)) from exc
-    if pad_from_config(config) != scenario.pad():
-        raise ConfigError(
-            "marker.pad",
-            f"the simulator cannot render the {marker.pad!r} pad the detector would look for",
-        )
-    return config, scenario
-
-
 # Capture-to-receive delay of the fake drone's video over loopback without injected latency
 # (render and encode in a worker thread, then TCP): measured about 6 ms.
 SIM_BASE_VIDEO_LATENCY_S = 0.006
@@ -329,13 +294,14 @@ def _sim_video_latency(
     The default ``[mission] video_latency_s`` is a guess for a real drone over Wi-Fi;
     fusing simulated fixes 0.1 s too early would be a self-inflicted error.
     """
+    from ardrone_autoland.bench.world import with_video_latency
+
     if config_path is not None:
         with contextlib.suppress(OSError, ValueError):
             data = tomllib.loads(config_path.read_text(encoding="utf-8"))
             if "video_latency_s" in data.get("mission", {}):
                 return config
-    latency = SIM_BASE_VIDEO_LATENCY_S + float(scenario.video_latency_s)
-    return config_from_dict({"mission": {"video_latency_s": latency}}, base=config)
+    return with_video_latency(config, SIM_BASE_VIDEO_LATENCY_S + float(scenario.video_latency_s))
 
 
 class _Interrupts:

@@ -1,20 +1,21 @@
-"""The pure pilot: estimator + controller in one value, shared by the harness and mission.
+"""The pure pilot: estimator + controller in one value.
 
-Both ``sim/harness.py`` (virtual time, no sockets) and ``mission.py`` (real sockets) drive
-the same four functions, so the simulated and the real landing cannot diverge:
+The ground-station core (:mod:`ardrone_autoland.groundstation`) drives these three
+functions, for ``autoland fly`` and ``autoland bench`` alike:
 
-* :func:`observe_navdata` whenever a navdata packet arrives,
+* :func:`observe_navdata` whenever a navdata reading arrives,
 * :func:`observe_marker` whenever a video frame has been through the detector, with the
   frame's *capture* time (lag-compensated fusion),
-* :func:`tick` at the control rate, giving the :class:`Command` to send,
-* :func:`at_commands_for` to turn that command into AT command values.
+* :func:`tick` at the control rate, giving the :class:`Command` to send.
+
+Wire conversions (navdata packets to readings, commands to AT values) live with the
+adapters, in :mod:`ardrone_autoland.wire`.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from ardrone_autoland.control.phases import ControllerConfig, ControllerState
 from ardrone_autoland.control.step import step
@@ -31,17 +32,11 @@ from ardrone_autoland.estimation.fusion import (
 )
 from ardrone_autoland.geometry import heading_to_world
 
-if TYPE_CHECKING:
-    from ardrone_autoland.protocol.at import AtCommand
-    from ardrone_autoland.protocol.navdata import Navdata
-
 __all__ = [
     "NavReading",
     "PilotConfig",
     "PilotState",
-    "at_commands_for",
     "initial_pilot",
-    "nav_reading_from_navdata",
     "observe_marker",
     "observe_navdata",
     "position_from_marker_offset",
@@ -105,30 +100,6 @@ def initial_pilot(
     return PilotState(estimator=est)
 
 
-def nav_reading_from_navdata(navdata: Navdata, received_s: float) -> NavReading | None:
-    """The SI reading of a navdata packet, or None if it carries no demo option."""
-    from ardrone_autoland.protocol.navdata import DroneState
-
-    demo = navdata.demo
-    if demo is None:
-        return None
-    state = navdata.state
-    return NavReading(
-        time_s=received_s,
-        altitude_m=float(demo.altitude_m),
-        vx_m_s=float(demo.vx_m_s),
-        vy_m_s=float(demo.vy_m_s),
-        vz_m_s=float(demo.vz_m_s),
-        theta_rad=float(demo.theta_rad),
-        phi_rad=float(demo.phi_rad),
-        psi_rad=float(demo.psi_rad),
-        battery_pct=float(demo.battery_pct),
-        flying=bool(state & DroneState.FLYING),
-        emergency=bool(state & DroneState.EMERGENCY),
-        ctrl_state=int(demo.ctrl_state),
-    )
-
-
 def observe_navdata(pilot: PilotState, reading: NavReading, config: PilotConfig) -> PilotState:
     est = fuse_navdata(pilot.estimator, reading, config.estimator)
     return replace(
@@ -181,22 +152,3 @@ def tick(pilot: PilotState, now_s: float, config: PilotConfig) -> tuple[Command,
     )
     command, controller = step(pilot.controller, obs, config.controller)
     return command, replace(pilot, controller=controller)
-
-
-def at_commands_for(command: Command) -> list[AtCommand]:
-    """The AT command values that carry ``command`` (sequence numbers are the sender's).
-
-    Emergency is a REF with the emergency bit: the SDK toggles the emergency state on it,
-    so the sender stops repeating it once navdata reports the emergency.
-    """
-    from ardrone_autoland.protocol.at import HOVER, Pcmd, Ref
-
-    if command.emergency:
-        return [Ref(takeoff=False, emergency=True)]
-    if command.land:
-        return [Ref(takeoff=False)]
-    if command.hover:
-        return [HOVER]
-    values = [command.roll, command.pitch, command.gaz, command.yaw]
-    roll, pitch, gaz, yaw = (max(-1.0, min(1.0, v)) if math.isfinite(v) else 0.0 for v in values)
-    return [Pcmd(roll=roll, pitch=pitch, gaz=gaz, yaw=yaw, progressive=True)]

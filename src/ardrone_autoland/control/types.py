@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import Any
 
 from ardrone_autoland.estimation.fusion import Estimate
@@ -24,8 +24,8 @@ class Phase(Enum):
         return self in (Phase.TOUCHDOWN, Phase.ABORT)
 
 
-class AbortReason:
-    """The ``reason`` strings an ABORT carries."""
+class AbortReason(StrEnum):
+    """Why the controller aborted (``ControllerState.reason``); equal to its string."""
 
     MARKER_LOST = "marker_lost"
     MARKER_NOT_FOUND = "marker_not_found"

@@ -146,6 +146,15 @@ class CtrlState(IntEnum):
     TRANS_LOOPING = 9
 
 
+# Where the drone is, by ctrl_state: the groups every ground-station decision uses.
+LANDED_STATES = frozenset({CtrlState.DEFAULT, CtrlState.INIT, CtrlState.LANDED})
+AIRBORNE_STATES = frozenset(
+    {CtrlState.FLYING, CtrlState.HOVERING, CtrlState.TRANS_GOTOFIX, CtrlState.TRANS_LOOPING}
+)
+# On its way up or down: in the air, but not yet (or no longer) under PCMD control.
+TRANSITION_STATES = frozenset({CtrlState.TRANS_TAKEOFF, CtrlState.TRANS_LANDING})
+
+
 class NavdataOption:
     """Base of every option value; ``TAG`` is the block id on the wire."""
 

@@ -42,7 +42,7 @@ from ardrone_autoland.sim.dynamics import (
     draw_trim_error,
     step,
 )
-from ardrone_autoland.sim.faults import NavdataFaults
+from ardrone_autoland.sim.faults import AtFaults, FrameFate, NavdataFaults, VideoFaults
 from ardrone_autoland.sim.render import bottom_camera_rotation_world, front_camera_rotation_world
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorState, measure
@@ -243,11 +243,11 @@ class FakeDrone:
         self._sensor_state = SensorState()
         self._rng_dynamics = self.scenario.rng("dynamics")
         self._rng_sensors = self.scenario.rng("sensors")
-        self._rng_at = self.scenario.rng("at")
+        self._at_faults = AtFaults(self.scenario, self.scenario.rng("at"), self.stats)
         self._navdata_faults = NavdataFaults(
             self.scenario, self.scenario.rng("navdata"), self.stats
         )
-        self._rng_video = self.scenario.rng("video")
+        self._video_faults = VideoFaults(self.scenario, self.scenario.rng("video"), self.stats)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._t0 = 0.0
         self._tasks: set[asyncio.Task[None]] = set()
@@ -381,14 +381,10 @@ class FakeDrone:
     # --- AT ----------------------------------------------------------------------------
 
     def _at_datagram(self, data: bytes) -> None:
-        sc = self.scenario
         self.stats.at_datagrams += 1
-        if sc.at_loss > 0.0 and self._rng_at.random() < sc.at_loss:
-            self.stats.at_lost += 1
+        delay_s = self._at_faults.apply()
+        if delay_s is None:
             return
-        delay_s = sc.at_latency_s + (
-            sc.at_jitter_s * self._rng_at.random() if sc.at_jitter_s else 0.0
-        )
         if delay_s > 0.0 and self._loop is not None:
             self._loop.call_later(delay_s, self._handle_at, data)
         else:
@@ -534,11 +530,10 @@ class FakeDrone:
         assert self._loop is not None and self._executor is not None
         loop = self._loop
         sc = self.scenario
-        rng = self._rng_video
+        faults = self._video_faults
         # The client may send bytes (some send 01 00 00 00); read them so EOF is seen.
         drain_task = self._spawn(_drain(reader))
         frame_period_s = 1.0 / sc.video_fps
-        stall_until_s = -1.0
         last_due_s = 0.0
         try:
             # Imported here: the encoder (PyAV) is only needed once a client connects.
@@ -551,22 +546,12 @@ class FakeDrone:
             )
             next_s = loop.time()
             while self._video_writer is writer and not drain_task.done():
-                now = loop.time()
-                u_stall, u_drop, u_corrupt, u_jitter = rng.random(4)
-                if now < stall_until_s:
-                    self.stats.video_frames_stalled += 1
-                elif (
-                    sc.video_stall_rate_hz > 0.0
-                    and u_stall < sc.video_stall_rate_hz * frame_period_s
-                ):
-                    stall_until_s = now + sc.video_stall_s
-                    self.stats.video_frames_stalled += 1
-                    log.info("video_stall", duration_s=sc.video_stall_s)
-                elif (
-                    sc.video_disconnect_rate_hz > 0.0
-                    and u_drop < sc.video_disconnect_rate_hz * frame_period_s
-                ):
-                    self.stats.video_disconnects += 1
+                stalled = faults.stall_until_s
+                fate = faults.next_frame(loop.time())
+                if fate is FrameFate.STALLED:
+                    if faults.stall_until_s != stalled:
+                        log.info("video_stall", duration_s=sc.video_stall_s)
+                elif fate is FrameFate.DISCONNECT:
                     self._drop_video("fault: disconnect")
                     break
                 else:
@@ -585,12 +570,8 @@ class FakeDrone:
                     )
                     if self._video_writer is not writer:
                         break
-                    if data and u_corrupt < sc.video_corruption:
-                        buf = bytearray(data)
-                        buf[int(rng.integers(0, len(buf)))] ^= int(rng.integers(1, 256))
-                        data = bytes(buf)
-                        self.stats.video_bytes_corrupted += 1
-                    delay_s = sc.video_latency_s + sc.video_jitter_s * float(u_jitter)
+                    data = faults.corrupt(data)
+                    delay_s = faults.delay_s()
                     if delay_s > 0.0:
                         # TCP keeps order: a frame never overtakes the one before it.
                         due_s = max(last_due_s, loop.time() + delay_s)

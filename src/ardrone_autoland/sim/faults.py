@@ -1,11 +1,13 @@
-"""Wire faults of a scenario, shared by the fake drone and the socketless harness.
+"""Wire faults of a scenario: navdata, video, AT, byte corruption.
 
-One implementation, so `autoland bench` and `autoland fly --sim` see the same fault pattern
-for the same seed.
+One implementation, used by the fake drone (``autoland sim``, ``autoland fly --sim``) and
+by the virtual-time bench (``autoland bench``), so both see the same fault pattern for the
+same seed.
 """
 
 from __future__ import annotations
 
+from enum import Enum
 from typing import Protocol
 
 import numpy as np
@@ -56,3 +58,84 @@ class NavdataFaults:
             stats.navdata_reordered += 1
             out = out[1:]
         return out, sc.navdata_latency_s + sc.navdata_jitter_s * float(u_jitter)
+
+
+class VideoFaultCounts(Protocol):
+    video_frames_stalled: int
+    video_disconnects: int
+    video_bytes_corrupted: int
+
+
+class FrameFate(Enum):
+    SEND = "send"
+    STALLED = "stalled"  # no frame this period (a stall started or goes on)
+    DISCONNECT = "disconnect"  # the server drops the video connection now
+
+
+class VideoFaults:
+    """Stalls, disconnects, byte corruption and delay of the video stream, frame by frame.
+
+    Per frame period, :meth:`next_frame` decides the frame's fate; for a frame that is
+    sent, :meth:`corrupt` may flip one byte of its PaVE bytes and :meth:`delay_s` is its
+    extra delay (TCP keeps the order: the sender must not let it overtake the one before).
+    """
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator, stats: VideoFaultCounts):
+        self.scenario, self.rng, self.stats = scenario, rng, stats
+        self.period_s = 1.0 / scenario.video_fps
+        self.stall_until_s = -1.0
+        self._u_corrupt = self._u_jitter = 0.0
+
+    def next_frame(self, now_s: float) -> FrameFate:
+        sc, stats = self.scenario, self.stats
+        # Four draws per frame period whatever happens, in this order (see NavdataFaults).
+        u_stall, u_drop, u_corrupt, u_jitter = self.rng.random(4)
+        self._u_corrupt, self._u_jitter = float(u_corrupt), float(u_jitter)
+        if now_s < self.stall_until_s:
+            stats.video_frames_stalled += 1
+            return FrameFate.STALLED
+        if sc.video_stall_rate_hz > 0.0 and u_stall < sc.video_stall_rate_hz * self.period_s:
+            self.stall_until_s = now_s + sc.video_stall_s
+            stats.video_frames_stalled += 1
+            return FrameFate.STALLED
+        if (
+            sc.video_disconnect_rate_hz > 0.0
+            and u_drop < sc.video_disconnect_rate_hz * self.period_s
+        ):
+            stats.video_disconnects += 1
+            return FrameFate.DISCONNECT
+        return FrameFate.SEND
+
+    def corrupt(self, data: bytes) -> bytes:
+        """The frame's bytes, maybe with one byte flipped (this frame's draw)."""
+        if not data or self._u_corrupt >= self.scenario.video_corruption:
+            return data
+        buf = bytearray(data)
+        buf[int(self.rng.integers(0, len(buf)))] ^= int(self.rng.integers(1, 256))
+        self.stats.video_bytes_corrupted += 1
+        return bytes(buf)
+
+    def delay_s(self) -> float:
+        sc = self.scenario
+        return sc.video_latency_s + sc.video_jitter_s * self._u_jitter
+
+
+class AtFaultCounts(Protocol):
+    at_lost: int
+
+
+class AtFaults:
+    """Loss and delay of AT datagrams."""
+
+    def __init__(self, scenario: Scenario, rng: np.random.Generator, stats: AtFaultCounts):
+        self.scenario, self.rng, self.stats = scenario, rng, stats
+
+    def apply(self) -> float | None:
+        """The delay of the next datagram in seconds, or None when it is lost."""
+        sc = self.scenario
+        if sc.at_loss > 0.0 and self.rng.random() < sc.at_loss:
+            self.stats.at_lost += 1
+            return None
+        return sc.at_latency_s + (
+            sc.at_jitter_s * float(self.rng.random()) if sc.at_jitter_s else 0.0
+        )

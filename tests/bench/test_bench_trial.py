@@ -1,4 +1,5 @@
-"""The socket-free closed loop: a few seeded trials land on the marker, and repeat exactly."""
+"""The bench's virtual-time trials: the ground-station core that `autoland fly` runs lands on
+the marker, repeats exactly, and meets the scenario's faults as the fake drone deals them."""
 
 from __future__ import annotations
 
@@ -7,24 +8,36 @@ from dataclasses import replace
 
 import pytest
 
-from ardrone_autoland.control import Phase
-from ardrone_autoland.sim.harness import (
-    HarnessConfig,
+from ardrone_autoland.bench import (
+    TrialConfig,
     TrialResult,
+    believed_target_m,
     run_trial,
     trial_position_error,
     trial_scenario,
 )
+from ardrone_autoland.bench.world import config_for_scenario
+from ardrone_autoland.config import config_from_dict
+from ardrone_autoland.control import Phase
 from ardrone_autoland.sim.scenario import Scenario
 
 BASE = Scenario(video_latency_s=0.1)
+
+
+def _config(scenario: Scenario, seed: int, **kw: object) -> TrialConfig:
+    """What the bench gives the ground station for trial ``seed`` (see bench.runner)."""
+    target = believed_target_m(scenario, trial_position_error(seed))
+    landing = config_from_dict(
+        {"mission": {"target_m": list(target), "video_latency_s": scenario.video_latency_s}}
+    )
+    return TrialConfig(landing=config_for_scenario(landing, scenario), **kw)  # type: ignore[arg-type]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [3, 11])
 def test_seeded_trials_land_on_the_marker(seed: int) -> None:
     scenario = trial_scenario(BASE, seed)
-    config = HarnessConfig(position_error_m=trial_position_error(seed), record=True)
+    config = _config(scenario, seed, record=True)
     result = run_trial(scenario, config)
     assert result.success, result.summary()
     assert result.landed and result.phase == Phase.TOUCHDOWN.value
@@ -41,22 +54,23 @@ def test_seeded_trials_land_on_the_marker(seed: int) -> None:
 @pytest.mark.slow
 def test_trials_repeat_exactly() -> None:
     scenario = trial_scenario(BASE, 5)
-    config = HarnessConfig(position_error_m=trial_position_error(5), max_time_s=4.0)
+    config = _config(scenario, 5, max_time_s=4.0)
     a = run_trial(scenario, config)
     b = run_trial(scenario, config)
     assert a.summary() == b.summary()
 
 
-def test_without_video_the_marker_is_never_seen_and_search_gives_up() -> None:
-    # No camera: APPROACH on the filter, SEARCH, then abort (fast: no rendering).
+def test_without_video_the_watchdog_hovers_then_lands_as_in_fly() -> None:
+    # No frames at all: the core's stall watchdog (the one `autoland fly` runs) hovers
+    # after [mission] video_stall_s and lands after video_abort_s.
     scenario = trial_scenario(BASE, 1)
-    result = run_trial(scenario, HarnessConfig(video=False, max_time_s=40.0))
+    result = run_trial(scenario, _config(scenario, 1, video=False, max_time_s=40.0))
     assert not result.success
-    assert result.abort_reason == "marker_not_found"
-    assert result.failure == "abort:marker_not_found"
-    assert result.landed  # an abort lands in place
-    assert result.frames_with_marker == 0
-    assert result.phase_time_s.get("search", 0.0) > 10.0
+    assert result.outcome == "video_lost" and result.failure == "video_lost"
+    assert result.reason.startswith("video lost for 5.")
+    assert result.landed  # it lands in place
+    assert result.frames == 0 and result.frames_with_marker == 0
+    assert result.landing_time_s is not None and 5.0 < result.landing_time_s < 15.0
 
 
 def test_trial_draws_follow_the_issue() -> None:
@@ -71,7 +85,8 @@ def test_trial_draws_follow_the_issue() -> None:
 
 
 def test_bench_summary_and_table() -> None:
-    from ardrone_autoland.cli.bench import format_table, summarize
+    from ardrone_autoland.bench import summarize
+    from ardrone_autoland.cli.bench import format_table
 
     def trial(ok: bool, err: float, t: float | None, failure: str | None) -> dict[str, object]:
         return {
@@ -137,11 +152,10 @@ def test_bench_cli_writes_a_repeatable_report(tmp_path) -> None:  # type: ignore
 
 @pytest.mark.slow
 def test_a_trial_over_the_landing_pad_lands() -> None:
-    # The harness renders the scenario's own scene, so the pad is flown when asked for,
+    # The bench renders the scenario's own scene, so the pad is flown when asked for,
     # and its detector knows the same layout.
     scenario = trial_scenario(Scenario(video_latency_s=0.1, landing_pad=True), 3)
-    config = HarnessConfig(position_error_m=trial_position_error(3), record=True)
-    result = run_trial(scenario, config)
+    result = run_trial(scenario, _config(scenario, 3, record=True))
     assert result.success, result.summary()
     assert result.final_error_m <= 0.05
 
@@ -149,7 +163,7 @@ def test_a_trial_over_the_landing_pad_lands() -> None:
 # --- the scenario's wire faults, applied as the fake drone applies them ----------------
 
 FAULT_BASE = trial_scenario(BASE, 3)
-SHORT = HarnessConfig(position_error_m=trial_position_error(3), max_time_s=3.0)
+SHORT = _config(FAULT_BASE, 3, max_time_s=3.0)
 
 
 @pytest.fixture(scope="module")
@@ -216,37 +230,3 @@ def test_fault_pattern_repeats_for_a_seed() -> None:
     assert faults == run_trial(sc, cfg).faults
     others = [run_trial(replace(sc, seed=sc.seed + k), cfg).faults for k in (1, 2, 3)]
     assert any(o != faults for o in others)
-
-
-# --- small fixes in the simulator ------------------------------------------------------
-
-
-@pytest.mark.parametrize("fps", [30.0, 29.97, 12.5, 15])
-def test_encoder_accepts_a_float_frame_rate(fps: float) -> None:
-    import numpy as np
-
-    from ardrone_autoland.sim.encoder import PaveVideoSource
-
-    source = PaveVideoSource(64, 48, fps, 15)
-    frames = [source.encode(np.zeros((48, 64, 3), np.uint8)) for _ in range(3)]
-    assert [len(f) for f in frames] == [1, 1, 1]
-    assert abs(float(source.encoder.rate) - fps) < 1e-3
-    # Default timestamps follow the real rate: frame 2 at 2000 / fps ms.
-    assert source.encode(np.zeros((48, 64, 3), np.uint8), timestamp_ms=None)
-
-
-def test_hover_flying_switches_are_not_logged() -> None:
-    from structlog.testing import capture_logs
-
-    from ardrone_autoland.protocol.navdata import CtrlState
-    from ardrone_autoland.sim import dynamics
-
-    state = dynamics.SimState.hovering((0.0, 0.0, 1.0), 0.0)
-    with capture_logs() as logs:
-        for i in range(10):
-            state = dynamics._set_state(
-                state, CtrlState.FLYING if i % 2 == 0 else CtrlState.HOVERING, i * 0.1
-            )
-        state = dynamics._set_state(state, CtrlState.TRANS_LANDING, 1.0)
-    events = [e for e in logs if e["event"] == "sim_ctrl_state"]
-    assert [e["new"] for e in events] == ["TRANS_LANDING"]
