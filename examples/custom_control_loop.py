@@ -64,7 +64,7 @@ async def main(timeout_s: float) -> int:
         drone.takeoff()
         first = None
         while first is None or first.ctrl_state != CtrlState.HOVERING:
-            sample = await nav_stream.__anext__()
+            sample = await nav_stream.receive()
             first = nav_reading_from_navdata(sample.navdata, sample.received_s)
         print(f"hovering at {first.altitude_m:.2f} m")
         now = clock.monotonic_s()
@@ -72,12 +72,12 @@ async def main(timeout_s: float) -> int:
         est = initial_estimator(now, (0.0, 0.0, first.altitude_m), first.psi_rad, params)
         state = ControllerState()
         latest = first
-        frame_task = asyncio.create_task(video_stream.__anext__())
+        frame_task = asyncio.create_task(video_stream.receive())
         deadline = now + timeout_s
         while not state.done and clock.monotonic_s() < deadline:
             # Newest navdata (the stream never queues more than the latest sample).
             try:
-                sample = await asyncio.wait_for(nav_stream.__anext__(), TICK_S)
+                sample = await nav_stream.receive(timeout_s=TICK_S)
                 reading = nav_reading_from_navdata(sample.navdata, sample.received_s)
                 if reading is not None:
                     latest = reading
@@ -95,7 +95,7 @@ async def main(timeout_s: float) -> int:
                     est = fuse_vision(
                         est, VisionFix(capture_s, obs.camera_position_m, obs.yaw_rad), params
                     )
-                frame_task = asyncio.create_task(video_stream.__anext__())
+                frame_task = asyncio.create_task(video_stream.receive())
             now = clock.monotonic_s()
             observation = Observation(
                 time_s=now,

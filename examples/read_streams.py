@@ -23,10 +23,13 @@ structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.
 
 
 async def read_navdata(drone: Drone, count: int) -> None:
-    stream = drone.navdata()
-    try:
-        for _ in range(count):
-            sample = await stream.__anext__()
+    # A stream is an async iterator and an async context manager (closed on exit).
+    async with drone.navdata() as stream:
+        seen = 0
+        async for sample in stream:
+            seen += 1
+            if seen > count:
+                break
             demo = sample.demo
             if demo is None:  # bootstrap packets carry no demo option
                 continue
@@ -35,19 +38,15 @@ async def read_navdata(drone: Drone, count: int) -> None:
                 f"altitude={demo.altitude_m:.2f} m battery={demo.battery_pct} % "
                 f"vx={demo.vx_m_s:+.2f} vy={demo.vy_m_s:+.2f} m/s"
             )
-    finally:
-        await stream.aclose()
 
 
 async def read_frames(drone: Drone, count: int) -> None:
-    stream = drone.frames()
-    try:
+    async with drone.frames() as stream:
         for _ in range(count):
-            frame = await stream.__anext__()
+            # receive() is the one-value read: StreamClosedError when the channel closed.
+            frame = await stream.receive()
             h, w = frame.image.shape[:2]
             print(f"frame #{frame.frame_number} {w}x{h} received at {frame.received_s:.3f}")
-    finally:
-        await stream.aclose()
 
 
 async def main(samples: int, frames: int) -> None:

@@ -15,7 +15,7 @@ from ardrone_autoland.control import LAND_COMMAND, Phase
 from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.estimation import NavReading
-from ardrone_autoland.groundstation import GroundStation, attitude_at
+from ardrone_autoland.groundstation import FrameInfo, GroundStation, attitude_at
 from ardrone_autoland.mission import (
     MissionUpdate,
     describe_abort,
@@ -50,7 +50,10 @@ def _flying(config: LandingConfig | None = None, psi_rad: float = 0.0) -> Ground
     core = GroundStation(config or LandingConfig(), 100.0)
     core.on_navdata(_reading(100.0, ctrl_state=4, psi_rad=psi_rad), 100.0)
     core.on_camera_selected(100.0)
-    core.on_navdata(_reading(100.05, ctrl_state=4, psi_rad=psi_rad), 100.05)
+    for i in range(5):  # the video must flow before the pilot starts
+        t_s = 100.01 + i / 30.0
+        assert core.on_frame(FrameInfo(i, t_s, i * 33, 640, 360), t_s) is None
+    core.on_navdata(_reading(100.2, ctrl_state=4, psi_rad=psi_rad), 100.2)
     assert core.flying
     return core
 

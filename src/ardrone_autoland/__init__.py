@@ -39,6 +39,8 @@ _EXPORTS: dict[str, str] = {
     "ControllerState": "ardrone_autoland.control.phases",
     "step": "ardrone_autoland.control.step",
     "run_landing": "ardrone_autoland.mission",
+    "GroundStation": "ardrone_autoland.groundstation",
+    "MissionUpdate": "ardrone_autoland.mission",
     "LandingResult": "ardrone_autoland.mission",
     "LandingDrone": "ardrone_autoland.mission",
     "Detector": "ardrone_autoland.mission",

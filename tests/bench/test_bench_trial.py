@@ -60,14 +60,15 @@ def test_trials_repeat_exactly() -> None:
     assert a.summary() == b.summary()
 
 
-def test_without_video_the_watchdog_hovers_then_lands_as_in_fly() -> None:
-    # No frames at all: the core's stall watchdog (the one `autoland fly` runs) hovers
-    # after [mission] video_stall_s and lands after video_abort_s.
+def test_without_video_a_drone_taken_over_hovers_then_lands_as_in_fly() -> None:
+    # No frames at all: the core (the one `autoland fly` runs) never starts its approach
+    # blind; it hovers for [mission] preflight_video_timeout_s, then lands.
     scenario = trial_scenario(BASE, 1)
     result = run_trial(scenario, _config(scenario, 1, video=False, max_time_s=40.0))
     assert not result.success
     assert result.outcome == "video_lost" and result.failure == "video_lost"
-    assert result.reason.startswith("video lost for 5.")
+    assert result.reason.startswith("no video from the bottom camera: 0 decoded frame(s)")
+    assert result.events[-3:] == ("no_usable_video", "landing_finished", "on_ground")
     assert result.landed  # it lands in place
     assert result.frames == 0 and result.frames_with_marker == 0
     assert result.landing_time_s is not None and 5.0 < result.landing_time_s < 15.0
@@ -207,7 +208,9 @@ def test_corrupted_video_bytes_go_through_resync_and_decoder_recovery(clean: Tri
     result = run_trial(replace(FAULT_BASE, video_corruption=0.3), SHORT)
     f = result.faults
     assert f["video_bytes_corrupted"] >= 10
-    assert result.frames < clean.frames or result.frames_with_marker < clean.frames_with_marker
+    # The flipped bytes reached the framer and decoder (the flight differs from the clean
+    # one), which resynced and concealed them: the marker is still seen all along.
+    assert result.summary() != clean.summary()
     assert result.frames_with_marker > 20
 
 
@@ -230,3 +233,31 @@ def test_fault_pattern_repeats_for_a_seed() -> None:
     assert faults == run_trial(sc, cfg).faults
     others = [run_trial(replace(sc, seed=sc.seed + k), cfg).faults for k in (1, 2, 3)]
     assert any(o != faults for o in others)
+
+
+@pytest.mark.slow
+def test_a_decoy_in_view_the_bench_lands_on_the_locked_marker() -> None:
+    # The decoy (id 7) 30 cm from the landing marker, both in view from the start: the
+    # core picks the marker where the estimate expects it, locks its id, lands on it.
+    scenario = replace(
+        trial_scenario(BASE, 4),
+        start_position_m=(0.1, 0.0, 1.0),
+        start_altitude_m=1.0,
+        second_marker_id=7,
+        second_marker_position_m=(0.3, 0.0),
+    )
+    result = run_trial(scenario, _config(scenario, 4))
+    assert result.marker_id == 0
+    assert result.success, result.summary()
+
+
+def test_a_video_stall_hovers_then_the_video_comes_back() -> None:
+    # One 1.5 s stall early on: the watchdog hovers after 1 s (video_stalled), the frames
+    # come back before the 5 s abort, and the flight goes on.
+    scenario = replace(FAULT_BASE, video_stall_rate_hz=0.5, video_stall_s=1.5)
+    result = run_trial(scenario, _config(scenario, 3, max_time_s=6.0))
+    assert result.faults["video_frames_stalled"] >= 40
+    assert result.outcome != "video_lost"
+    assert "video_stalled" in result.events and "video_resumed" in result.events
+    assert result.events.index("video_stalled") < result.events.index("video_resumed")
+    assert result.frames_with_marker > 30

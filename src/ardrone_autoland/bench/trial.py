@@ -55,6 +55,7 @@ if TYPE_CHECKING:
 
 SUCCESS_RADIUS_M = 0.05  # camera centre within 5 cm of the marker centre
 UPRIGHT_TILT_RAD = 0.5  # landed tilted more than this (~30 deg) is a crash
+ON_FLOOR_WAIT_S = 1.0  # after the touchdown, at most this long for the core to confirm it
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,6 +107,7 @@ class TrialResult:
     reason: str = ""  # the core's sentence, as `autoland fly` prints it
     phases: tuple[str, ...] = ()  # the core's phases, in the order they were entered
     marker_id: int | None = None  # the marker the core steered on
+    events: tuple[str, ...] = ()  # the core's events (its log lines), in order
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -216,7 +218,10 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
     side = [0, 0]  # last side (-1, +1) of the centre per axis, 0 = unknown
     last_tick_s: float | None = None
 
+    events: list[str] = []
+
     def carry_out(now_s: float) -> None:
+        events.extend(str(r.fields["event"]) for r in core.take_records() if r.kind == "event")
         for action in core.take_actions():
             kind = action.kind
             if kind is ActionKind.MOVE:
@@ -334,7 +339,9 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
         if touchdown_s is None and truth.altitude_m <= 0.0 and core.airborne:
             touchdown_s = truth.time_s
         on_floor = truth.ctrl_state in nd.LANDED_STATES or not truth.motors_on
-        if (core.done or touchdown_s is not None) and on_floor and truth.altitude_m <= 0.0:
+        down = on_floor and truth.altitude_m <= 0.0 and touchdown_s is not None
+        # Down: give the core the time to see it in navdata (its on_ground), as fly does.
+        if down and (core.done or now - (touchdown_s or 0.0) > ON_FLOOR_WAIT_S):
             break
 
     faults.video_frames_replaced = worker.replaced
@@ -352,6 +359,7 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
         center_crossings=crossings,
         faults=faults.as_dict(),
         phases=tuple(phases),
+        events=tuple(events),
     )
 
 

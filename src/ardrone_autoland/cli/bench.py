@@ -205,9 +205,7 @@ def command(
         wind_m_s=wind_mps,
         max_time_s=max_time_s,
     )
-    report = run_bench(
-        spec, trials, seed, workers, progress=progress, worker_init=_worker_init
-    )
+    report = run_bench(spec, trials, seed, workers, progress=progress, worker_init=_worker_init)
     click.echo(format_table(report))
     if json_path is not None:
         json_path.write_text(json.dumps(report, indent=2, default=_json_default) + "\n")

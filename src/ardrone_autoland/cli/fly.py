@@ -491,6 +491,13 @@ async def _fly(
                 result=to_jsonable(result),
             )
             code = EXIT_LANDED if on_marker else EXIT_NOT_ON_MARKER
+        if fake is not None:
+            truth = fake.truth
+            summary["sim_truth"] = {
+                "position_m": list(truth.position_m),
+                "marker_position_m": list(truth.marker.position_m),
+                "ctrl_state": truth.ctrl_state.name,
+            }
         if recorder is not None:
             try:
                 recorder.write_summary({**summary, "exit_code": code})

@@ -12,8 +12,9 @@ The stages:
 
 1. preflight: the first navdata reading; a drone on the ground is refused in emergency or
    with a low battery; flat trim; the bottom camera; then decoded frames of the right size
-   must flow before take-off;
-2. take-off: until navdata reports flying (a drone found flying is taken over);
+   must flow before take-off (a drone found flying is taken over: it hovers until they
+   do, and lands without them);
+2. take-off: until navdata reports flying;
 3. flying: the pilot (``control.pilot``) on navdata, marker fixes at their estimated
    capture time, and ticks at ``[mission] tick_hz`` plus one after every detection; the
    video-stall watchdog hovers, then lands; navdata silence is a lost link;
@@ -363,9 +364,8 @@ class GroundStation:
         self._next_tick_s = now_s
         if self.taken_over:
             self.started_s = now_s
-            self._stage = _Stage.TAKING_OFF
-            self._stage_deadline_s = now_s + self.config.mission.takeoff_timeout_s
-            return
+        # A drone taken over in the air hovers here too: it does not start its approach
+        # blind, and without video it lands.
         self._stage = _Stage.VIDEO_CHECK
         self._stage_deadline_s = now_s + self.config.mission.preflight_video_timeout_s
         self.preflight_frames = []
@@ -431,14 +431,18 @@ class GroundStation:
                     f"the camera calibration is for {self.camera_size_px[0]}x"
                     f"{self.camera_size_px[1]} px but the stream is {size[0]}x{size[1]} px"
                 )
-                self._wrong_camera(problem, now_s)
+                self._no_usable_video(problem, now_s)
                 return None
         capture_s = self.capture_time_s(frame.received_s, frame.timestamp_ms)
         if self._stage is _Stage.VIDEO_CHECK:
             self.preflight_frames.append(frame.received_s)
             if self._video_flows():
                 self._event("video_ok", now_s, frames=len(self.preflight_frames))
-                self._take_off(now_s)
+                if self.taken_over:
+                    self._stage = _Stage.TAKING_OFF  # the next airborne reading starts
+                    self._stage_deadline_s = now_s + self.config.mission.takeoff_timeout_s
+                else:
+                    self._take_off(now_s)
             return None
         if self._stage is not _Stage.FLYING:
             return None
@@ -452,10 +456,11 @@ class GroundStation:
         span_s = times[-1] - times[0]
         return span_s > 0 and (len(times) - 1) / span_s >= mission.preflight_video_min_fps
 
-    def _wrong_camera(self, problem: str, now_s: float) -> None:
+    def _no_usable_video(self, problem: str, now_s: float) -> None:
+        """No usable video: refuse on the ground, land where it is in the air."""
         if self.airborne:
-            self._event("camera_mismatch", now_s, reason=problem)
-            self._finish(Outcome.ABORTED, problem, now_s)
+            self._event("no_usable_video", now_s, reason=problem)
+            self._finish(Outcome.VIDEO_LOST, problem, now_s)
         else:
             self._event("refused", now_s, reason=problem)
             self._end(Outcome.REFUSED, f"refused: {problem}", now_s)
@@ -569,8 +574,7 @@ class GroundStation:
                 f"{mission.preflight_video_timeout_s:.1f} s, need "
                 f"{mission.preflight_video_frames} at {mission.preflight_video_min_fps:g} fps"
             )
-            self._event("refused", now_s, reason=problem)
-            self._end(Outcome.REFUSED, f"refused: {problem}", now_s)
+            self._no_usable_video(problem, now_s)
         elif stage is _Stage.TAKING_OFF:
             what = "holding altitude" if self.taken_over else "take-off"
             reason = f"{what} did not happen within {mission.takeoff_timeout_s:.1f} s"
