@@ -56,6 +56,11 @@ class MissionConfig:
     # Delay from image capture to reception that the fastest frame still had (encoding,
     # Wi-Fi, decoding); the PaVE timestamps give the extra delay of each slower frame.
     video_latency_s: float = 0.1
+    # Measure that base latency in flight, from the marker fixes against the navdata
+    # velocities (estimation/latency.py), and use the measurement once the drone has
+    # moved enough to tell; video_latency_s is the value until then. Off by default
+    # until the bench shows it never hurts (benchmarks/bench_latency.py).
+    measure_video_latency: bool = False
     # Before take-off, decoded frames from the bottom camera must flow: at least this
     # many, at this rate, within this time; otherwise the take-off is refused.
     preflight_video_frames: int = 5

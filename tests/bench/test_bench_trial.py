@@ -129,8 +129,10 @@ def test_bench_cli_writes_a_repeatable_report(tmp_path) -> None:  # type: ignore
 
     out = tmp_path / "r.json"
     args = [
+        "--workers",
+        "2",  # the spec and every trial's config cross a process boundary
         "--trials",
-        "1",
+        "2",
         "--seed",
         "4",
         "--no-progress",
@@ -143,12 +145,15 @@ def test_bench_cli_writes_a_repeatable_report(tmp_path) -> None:  # type: ignore
     assert result.exit_code == 0, result.output
     assert "success rate" in result.output
     report = json.loads(out.read_text())
-    assert report["trials"] == 1 and report["seed"] == 4 and report["controller"] == "slicing"
+    assert report["trials"] == 2 and report["seed"] == 4 and report["controller"] == "slicing"
     assert set(report["final_error_m"]) == {"mean", "p95", "max"}
     assert set(report["landing_time_s"]) == {"mean", "p95"}
     assert report["scenario"]["video_latency_s"] == pytest.approx(0.1)
     # 3 s is too short to land: a timeout, reported as such.
-    assert report["failures"] == {"timeout": 1}
+    assert report["failures"] == {"timeout": 2}
+    # The report says how it was produced: every scenario knob, the ground station's config.
+    assert report["scenario"]["video_fps"] == 30.0 and "effects" in report["scenario"]
+    assert report["spec"]["processing_latency_s"] == pytest.approx(0.03)
 
 
 @pytest.mark.slow

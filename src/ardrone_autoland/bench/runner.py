@@ -22,7 +22,7 @@ from ardrone_autoland.bench.trial import (
     trial_scenario,
 )
 from ardrone_autoland.bench.world import config_for_scenario, with_video_latency
-from ardrone_autoland.config import LandingConfig, config_from_dict
+from ardrone_autoland.config import config_from_dict
 from ardrone_autoland.sim.scenario import Scenario
 
 
@@ -37,8 +37,9 @@ class BenchSpec:
     marker_error_m: float = 0.3
     wind_m_s: float = 0.0
     max_time_s: float = 60.0
-    landing: LandingConfig = field(default_factory=LandingConfig)
-    """The ground station's config, as ``autoland fly --config`` takes it."""
+    landing: dict[str, Any] = field(default_factory=dict)
+    """The ground station's config as the tables of a landing TOML (what ``autoland fly
+    --config`` reads; ``config_from_dict`` builds it in each worker process)."""
     assume_video_latency: bool = True
     """Tell the ground station the scenario's video latency (as ``fly --sim`` does unless
     the config sets ``[mission] video_latency_s``)."""
@@ -68,7 +69,7 @@ def trial_setup(spec: BenchSpec, seed: int, index: int) -> tuple[Scenario, Trial
                 )
             },
         },
-        base=spec.landing,
+        base=config_from_dict(spec.landing),
     )
     landing = config_for_scenario(landing, scenario)
     if spec.assume_video_latency:

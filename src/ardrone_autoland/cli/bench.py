@@ -27,7 +27,7 @@ from click.core import ParameterSource
 
 from ardrone_autoland.bench.runner import BenchSpec, one_thread, run_bench
 from ardrone_autoland.cli._logging import configure_logging
-from ardrone_autoland.config import LandingConfig, load_config
+from ardrone_autoland.config import load_config
 from ardrone_autoland.control import STRATEGIES
 from ardrone_autoland.errors import ConfigError
 from ardrone_autoland.sim.options import scenario_options
@@ -182,17 +182,15 @@ def command(
     base = replace(scenario, dynamics=dyn, video_latency_s=video_latency_s)
     if not 0.0 < min_height_m <= max_height_m:
         raise click.BadParameter("need 0 < --min-height-m <= --max-height-m")
-    landing = LandingConfig()
+    landing: dict[str, Any] = {}
     if config_path is not None:
         try:
-            landing = load_config(config_path)
-        except ConfigError as exc:
+            load_config(config_path)  # every key checked here, before any trial
+            landing = tomllib.loads(config_path.read_text(encoding="utf-8"))
+        except (ConfigError, OSError, ValueError) as exc:
             click.echo(f"config error: {exc}", err=True)
             sys.exit(2)
-    assume_latency = True
-    if config_path is not None:
-        raw = tomllib.loads(config_path.read_text(encoding="utf-8"))
-        assume_latency = "video_latency_s" not in raw.get("mission", {})
+    assume_latency = "video_latency_s" not in landing.get("mission", {})
     spec = BenchSpec(
         base=base,
         landing=landing,

@@ -34,6 +34,8 @@ from ardrone_autoland.control import AbortReason, Command, Phase
 from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.control.pilot import PilotConfig, PilotState
 from ardrone_autoland.estimation import Estimate, EstimatorParams, NavReading, estimate_at
+from ardrone_autoland.estimation import latency as lat
+from ardrone_autoland.estimation.fusion import world_velocity
 from ardrone_autoland.geometry import world_to_heading
 from ardrone_autoland.groundstation.selection import attitude_at, select_observation
 from ardrone_autoland.groundstation.types import (
@@ -69,6 +71,8 @@ _ESTIMATOR_DEFAULTS = EstimatorParams()
 # The first navdata may take a while on a drone that just booted (bootstrap mode).
 MIN_FIRST_NAVDATA_WAIT_S = 3.0
 _NAV_HISTORY = 64  # readings kept for the attitude at capture time (4 s of demo navdata)
+LATENCY_FIT_PERIOD_S = 0.5  # how often the video latency is fitted again
+LATENCY_GAIN = 0.5  # the fraction of the fitted change applied each time
 
 
 class _Stage(Enum):
@@ -240,6 +244,12 @@ class GroundStation:
         self._next_tick_s = now_s
         self._mission_deadline_s = math.inf
         self._size_checked = False
+        # The base video latency: the config's until the flight measures it.
+        self.video_latency_s = config.mission.video_latency_s
+        self.latency_estimate: lat.LatencyEstimate | None = None
+        self._latency_samples = lat.LatencySamples()
+        self._latency_params = lat.LatencyParams()
+        self._next_latency_fit_s = -math.inf
 
     # -- outputs --------------------------------------------------------------------------
 
@@ -311,6 +321,15 @@ class GroundStation:
         elif self._stage is _Stage.FLYING:
             assert self.pilot is not None
             self.pilot = pilot_mod.observe_navdata(self.pilot, reading, self.pilot_config)
+            if self.config.mission.measure_video_latency:
+                v = world_velocity(reading, 0.0)
+                self._latency_samples = lat.add_velocity(
+                    self._latency_samples,
+                    reading.time_s,
+                    float(v[0]),
+                    float(v[1]),
+                    self._latency_params,
+                )
         elif self._stage is _Stage.LANDING and ctrl in LANDED_STATES:
             self.confirmed_landed = True
             self._event("on_ground", now_s)
@@ -412,12 +431,14 @@ class GroundStation:
 
         The PaVE timestamp is on the drone's clock, so the smallest receive-minus-timestamp
         seen so far is the offset plus the fastest delivery; frames that took longer than
-        that are moved back by the difference, and then by the configured base latency.
+        that are moved back by the difference, and then by the base latency: the
+        config's ``[mission] video_latency_s`` until the flight has measured it
+        (``[mission] measure_video_latency``, :mod:`ardrone_autoland.estimation.latency`).
         """
         stamp_s = float(timestamp_ms) / 1000.0
         self.video_offset_s = min(self.video_offset_s, received_s - stamp_s)
         capture = min(received_s, stamp_s + self.video_offset_s)
-        return capture - self.config.mission.video_latency_s
+        return capture - self.video_latency_s
 
     def on_frame(self, frame: FrameInfo, now_s: float) -> DetectionRequest | None:
         """A decoded frame: what to detect in it, or None (not needed now)."""
@@ -446,7 +467,12 @@ class GroundStation:
             return None
         if self._stage is not _Stage.FLYING:
             return None
-        return DetectionRequest(frame, capture_s, attitude_at(self.nav_history, capture_s))
+        return DetectionRequest(
+            frame,
+            capture_s,
+            attitude_at(self.nav_history, capture_s),
+            reference_s=capture_s + self.video_latency_s,
+        )
 
     def _video_flows(self) -> bool:
         mission = self.config.mission
@@ -484,6 +510,11 @@ class GroundStation:
             self.detections += 1
             self.last_observation = observation
             self.last_observation_s = request.capture_s
+            if self.config.mission.measure_video_latency:
+                x, y, _ = (float(v) for v in observation.camera_position_m)
+                self._latency_samples = lat.add_fix(
+                    self._latency_samples, request.reference_s, x, y, self._latency_params
+                )
         self._record(
             "detection",
             now_s,
@@ -591,6 +622,7 @@ class GroundStation:
         if nav_age_s > mission.navdata_timeout_s and math.isfinite(self.last_nav_s):
             self._link_lost(f"no navdata for {nav_age_s:.1f} s", now_s)
             return None
+        self._fit_latency(now_s)
         command, self.pilot = self.controller(self.pilot, now_s, self.pilot_config)
         self.ticks += 1
         if math.isfinite(self.last_nav_s):
@@ -637,6 +669,31 @@ class GroundStation:
             else:
                 self._finish(Outcome.ABORTED, describe_abort(c.reason, self.pilot, now_s), now_s)
         return update
+
+    def _fit_latency(self, now_s: float) -> None:
+        if not self.config.mission.measure_video_latency or now_s < self._next_latency_fit_s:
+            return
+        self._next_latency_fit_s = now_s + LATENCY_FIT_PERIOD_S
+        assert self.pilot is not None
+        estimate = lat.estimate_latency(
+            self._latency_samples, self._latency_params, self.pilot.estimator.yaw_offset_rad
+        )
+        if estimate is None:
+            return
+        previous = self.video_latency_s
+        self.latency_estimate = estimate
+        # Half-way each time: the fit overshoots (see estimation.latency).
+        self.video_latency_s += LATENCY_GAIN * (estimate.latency_s - self.video_latency_s)
+        if abs(previous - self.video_latency_s) >= 0.02:
+            self._event(
+                "video_latency_measured",
+                now_s,
+                latency_s=round(self.video_latency_s, 3),
+                fitted_s=round(estimate.latency_s, 3),
+                assumed_s=self.config.mission.video_latency_s,
+                contrast=round(estimate.contrast, 2),
+                pairs=estimate.pairs,
+            )
 
     def _send(self, command: Command) -> None:
         if command.emergency:

@@ -89,6 +89,9 @@ class DetectionRequest:
     frame: FrameInfo
     capture_s: float
     attitude_rad: tuple[float, float] | None
+    reference_s: float = 0.0
+    """The frame's receive time corrected by its PaVE timestamp (``capture_s`` plus the
+    base latency assumed): what the latency fit works with."""
 
 
 @dataclass(frozen=True, slots=True)
