@@ -14,7 +14,7 @@ import argparse
 import statistics
 from dataclasses import replace
 
-from ardrone_autoland.cli.bench import BenchSpec, run_bench
+from ardrone_autoland.bench import BenchSpec, run_bench
 from ardrone_autoland.sim.scenario import Scenario
 
 

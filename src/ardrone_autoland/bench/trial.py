@@ -108,6 +108,7 @@ class TrialResult:
     phases: tuple[str, ...] = ()  # the core's phases, in the order they were entered
     marker_id: int | None = None  # the marker the core steered on
     events: tuple[str, ...] = ()  # the core's events (its log lines), in order
+    video_latency_s: float | None = None  # the base video latency the core used at the end
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -127,6 +128,7 @@ class TrialResult:
             "outcome": self.outcome,
             "reason": self.reason,
             "marker_id": self.marker_id,
+            "video_latency_s": self.video_latency_s,
         }
 
 
@@ -426,6 +428,7 @@ def _result(
         outcome=None if outcome is None else str(outcome),
         reason=core.reason,
         marker_id=core.marker_id,
+        video_latency_s=core.video_latency_s,
         **extra,
     )
 
