@@ -6,10 +6,18 @@
             ...
 
 Entering connects: it starts navdata (resending the start request until packets arrive;
-`LinkLostError` if none come within `connect_timeout_s`), takes the drone out of bootstrap
-mode by setting ``general:navdata_demo``, and starts the video channel. Leaving the block
-for any reason (exception, cancellation, Ctrl-C) sends land while the drone is airborne,
-then stops every task and closes every socket.
+`LinkLostError` if none come within `connect_timeout_s`), sets up this client's
+multiconfig session (a drone keeps the session of the previous client until it reboots),
+takes the drone out of bootstrap mode by setting ``general:navdata_demo``, and starts the
+video channel. Leaving the block for any reason (exception, cancellation, Ctrl-C) sends
+land while the drone is airborne, then stops every task and closes every socket.
+
+The take-off bit of REF is "stay flying": the client withdraws it by itself, and never
+sets it again unless `takeoff()` is called, when the drone it flew may be gone: a reboot
+(navdata starting again from boot), the navdata link lost, the AT port unreachable (the
+drone program stopped), or navdata showing the drone landed when nobody asked it to land.
+A rebooted drone is then never told to take off again: `takeoff()` raises
+`DroneRebootedError`, and so do the navdata streams, once.
 
 Commands are plain methods that send at once (the AT keepalive repeats the current REF and
 PCMD every 30 ms); `configure` and `use_camera` are coroutines because they wait for the
@@ -31,9 +39,14 @@ from typing import Literal
 import structlog
 
 from ardrone_autoland.clock import monotonic_s
-from ardrone_autoland.errors import CommandRefusedError, ConfigHandshakeError, LinkLostError
+from ardrone_autoland.errors import (
+    CommandRefusedError,
+    ConfigHandshakeError,
+    DroneRebootedError,
+    LinkLostError,
+)
 from ardrone_autoland.protocol import at as at_codec
-from ardrone_autoland.protocol.navdata import DroneState
+from ardrone_autoland.protocol.navdata import CtrlState, DroneState
 from ardrone_autoland.transport.at import AtChannel
 from ardrone_autoland.transport.navdata import NavdataChannel, NavdataSample, NavdataStream
 from ardrone_autoland.transport.streams import LatestStream
@@ -48,10 +61,10 @@ __all__ = ["Drone", "DroneStats", "NavdataSample", "VideoFrame"]
 # values 2 and 3 are gone on the 2.0).
 CAMERA_CHANNELS: dict[str, str] = {"front": "0", "bottom": "1"}
 
-# Config categories the 2.0 keeps per session / profile / application (multiconfig): the
-# drone ignores a CONFIG for these unless a matching CONFIG_IDS precedes it. The rest
-# (general, network, pic, syslog) are common to all sessions.
-_COMMON_CATEGORIES = frozenset({"general", "network", "pic", "syslog"})
+_ON_GROUND_CTRL = frozenset({CtrlState.DEFAULT, CtrlState.INIT, CtrlState.LANDED})
+# A motor cut this close to the ground is the touchdown of a landing (the paper cuts the
+# motors below 20 cm), not an emergency in the air: it is logged as the expected event.
+_TOUCHDOWN_CUT_MAX_ALTITUDE_M = 0.3
 
 _APPLICATION_NAME = "ardrone_autoland"
 _PROFILE_NAME = "ardrone_autoland_pilot"
@@ -87,11 +100,20 @@ class DroneStats:
     video_frames_skipped: int
     video_frames_dropped: int
     video_pave_resyncs: int
+    navdata_dropped_jump: int = 0
+    navdata_dropped_unconfirmed: int = 0
+    navdata_sequence_restarts: int = 0
+    navdata_reboots: int = 0
+    takeoff_withdrawn: int = 0
 
     @property
     def navdata_dropped(self) -> int:
         return (
-            self.navdata_dropped_old + self.navdata_dropped_foreign + self.navdata_dropped_invalid
+            self.navdata_dropped_old
+            + self.navdata_dropped_foreign
+            + self.navdata_dropped_invalid
+            + self.navdata_dropped_jump
+            + self.navdata_dropped_unconfirmed
         )
 
 
@@ -112,7 +134,9 @@ class Drone:
     entry; `frames()` starts it anyway), `video_gray`, `config_timeout_s` (per handshake),
     `pcmd_hold_s` (a move() not renewed within this falls back to hover; None: never),
     `session_id` / `profile_id` / `application_id` (8 hex digits; a random session by
-    default), `local_host` (address to bind the navdata socket).
+    default), `local_host` (address to bind the navdata socket), `navdata_source_port`
+    (the port the drone's navdata comes from; None: `navdata_port`, as the firmware answers
+    from 5554; datagrams from any other port are dropped).
     """
 
     def __init__(
@@ -139,8 +163,10 @@ class Drone:
         profile_id: str | None = None,
         application_id: str | None = None,
         local_host: str = "0.0.0.0",
+        navdata_source_port: int | None = None,
     ) -> None:
         self.host = host
+        self._navdata_source_port = navdata_source_port
         self._ports = (at_port, navdata_port, video_port)
         self._navdata_timeout_s = navdata_timeout_s
         self._keepalive_period_s = keepalive_period_s
@@ -173,6 +199,10 @@ class Drone:
         self._comwdg_sent = 0
         self._last_comwdg_s = -math.inf
         self._emergency_from: bool | None = None
+        # Whether navdata showed the drone flying since the last takeoff() (or connect).
+        self._seen_flying = False
+        self._rebooted: str | None = None
+        self._takeoff_withdrawn = 0
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -196,8 +226,12 @@ class Drone:
             local_host=self._local_host,
             timeout_s=self._navdata_timeout_s,
             resend_s=self._navdata_resend_s,
+            source_port=self._navdata_source_port,
         )
         self._nav.add_listener(self._on_navdata)
+        self._nav.add_reboot_listener(self._on_reboot)
+        self._nav.add_link_lost_listener(self._on_link_lost)
+        self._at.error_listeners.append(self._on_at_error)
         self._video = VideoChannel(
             ip,
             video_port,
@@ -210,7 +244,8 @@ class Drone:
         await self._at.start(keepalive=False)
         await self._nav.start()
         first = await self._nav.wait_first(self._connect_timeout_s)
-        self._at.set_fly(bool(first.state & DroneState.FLYING))
+        self._seen_flying = bool(first.state & DroneState.FLYING)
+        self._at.set_fly(self._seen_flying)
         self._at.start_keepalive()
         log.info(
             "drone_connected",
@@ -308,6 +343,11 @@ class Drone:
         return self.flying or (self._at is not None and self._at.fly)
 
     @property
+    def rebooted(self) -> str | None:
+        """Why the client believes the drone rebooted under it, or None."""
+        return self._rebooted
+
+    @property
     def stats(self) -> DroneStats:
         at_stats = self._at.stats if self._at is not None else None
         nav = self._nav.stats if self._nav is not None else None
@@ -331,13 +371,52 @@ class Drone:
             video_frames_skipped=vid.frames_skipped if vid else 0,
             video_frames_dropped=vid.frames_dropped if vid else 0,
             video_pave_resyncs=vid.pave_resyncs if vid else 0,
+            navdata_dropped_jump=nav.dropped_jump if nav else 0,
+            navdata_dropped_unconfirmed=nav.dropped_unconfirmed if nav else 0,
+            navdata_sequence_restarts=nav.sequence_restarts if nav else 0,
+            navdata_reboots=nav.reboots if nav else 0,
+            takeoff_withdrawn=self._takeoff_withdrawn,
         )
+
+    def _withdraw_takeoff(self, reason: str) -> None:
+        at = self._at
+        if at is None or not at.fly:
+            return
+        self._takeoff_withdrawn += 1
+        at.set_pcmd(at_codec.HOVER)
+        at.set_fly(False)
+        log.warning("takeoff_withdrawn", reason=reason)
+
+    def _on_reboot(self, reason: str) -> None:
+        self._rebooted = reason
+        self._seen_flying = False
+        self._withdraw_takeoff(f"the drone rebooted ({reason})")
+
+    def _on_link_lost(self, reason: str) -> None:
+        # Whatever answers after a silence may be a drone that rebooted on the ground; the
+        # take-off bit would make it take off. A drone still flying and still hearing us
+        # lands, which is what a lost link calls for anyway.
+        self._withdraw_takeoff(f"navdata link lost ({reason})")
+
+    def _on_at_error(self, exc: Exception) -> None:
+        if isinstance(exc, ConnectionRefusedError):
+            # ICMP port unreachable: nothing listens on the AT port, so the drone program
+            # that flew is not running; the next one to listen is a new boot.
+            self._withdraw_takeoff("the drone's AT port is unreachable (its program stopped)")
 
     def _on_navdata(self, sample: NavdataSample) -> None:
         at = self._at
         if at is None:
             return
         state = sample.state
+        if state & DroneState.FLYING:
+            self._seen_flying = True
+        elif self._seen_flying and at.fly:
+            # Landed with the take-off bit still set and no land asked for: the drone's
+            # own cut-out or landing, or a reboot. Setting the bit again would be a
+            # take-off nobody asked for (the channel confirmed this on two packets).
+            self._seen_flying = False
+            self._withdraw_takeoff("the drone reports landed without a land command")
         if (
             state & DroneState.COM_WATCHDOG
             and not state & DroneState.NAVDATA_BOOTSTRAP
@@ -376,7 +455,17 @@ class Drone:
     # -- commands --------------------------------------------------------------------------
 
     def takeoff(self) -> None:
+        """Set the REF take-off bit (and keep it set: it is also "stay flying").
+
+        Raises `DroneRebootedError` after the drone rebooted under this client: connect
+        again (the drone lost its configuration) and decide again.
+        """
         at, _, _ = self._channels()
+        if self._rebooted is not None:
+            raise DroneRebootedError(
+                f"takeoff() refused: the drone rebooted ({self._rebooted}); connect again"
+            )
+        self._seen_flying = False
         sample = self.navdata_latest
         if sample is not None and sample.state & DroneState.EMERGENCY:
             log.warning("takeoff_in_emergency", hint="emergency() toggles the emergency state")
@@ -402,7 +491,114 @@ class Drone:
         self._emergency_from = bool(sample.state & DroneState.EMERGENCY) if sample else None
         at.set_fly(False)
         at.pulse_emergency(monotonic_s() + hold_s)
-        log.warning("emergency_toggled", was_emergency=self._emergency_from)
+        demo = sample.demo if sample is not None else None
+        altitude_m = float(demo.altitude_m) if demo is not None else None
+        expected = self._emergency_from is True or (
+            altitude_m is not None and altitude_m <= _TOUCHDOWN_CUT_MAX_ALTITUDE_M
+        )
+        # A cut at touchdown height ends every normal landing, and leaving emergency is a
+        # reset: both are expected. A cut higher up is a real emergency.
+        (log.info if expected else log.warning)(
+            "emergency_toggled", was_emergency=self._emergency_from, altitude_m=altitude_m
+        )
+
+    async def clear_emergency(
+        self,
+        *,
+        timeout_s: float = 5.0,
+        settle_s: float = 0.5,
+        max_speed_m_s: float = 0.15,
+        max_altitude_m: float = 0.3,
+        hold_s: float = 1.0,
+    ) -> bool:
+        """Leave emergency mode: only with the drone on the ground and its motors stopped.
+
+        Returns False at once if navdata shows no emergency. Otherwise clears the take-off
+        bit (so the drone stays down once the motors may run again), then waits up to
+        `timeout_s` for navdata to show the drone on the ground and still for `settle_s`:
+        flying bit clear, a landed control state, speed below `max_speed_m_s`, height below
+        `max_altitude_m` (demo navdata is needed to judge). Only then it toggles REF bit 8
+        once (held up to `hold_s` until the state changes, the SDK's rule) and waits up to
+        `timeout_s` for the emergency bit to clear; returns True when it did.
+
+        Raises `CommandRefusedError` when the drone was not seen on the ground in time
+        (nothing was toggled) or stayed in emergency after the toggle (its cause may
+        persist); `LinkLostError` when navdata never came.
+        """
+        at, nav, _ = self._channels()
+        sample = nav.latest.value or await nav.wait_first(timeout_s)
+        if not sample.state & DroneState.EMERGENCY:
+            return False
+        at.set_pcmd(at_codec.HOVER)
+        at.set_fly(False)
+        still_since_s: float | None = None
+
+        def settled(s: NavdataSample) -> bool:
+            nonlocal still_since_s
+            if not s.state & DroneState.EMERGENCY:
+                return True  # someone else cleared it
+            if self._on_ground_still(s, max_speed_m_s, max_altitude_m):
+                still_since_s = s.received_s if still_since_s is None else still_since_s
+            else:
+                still_since_s = None
+            return still_since_s is not None and s.received_s - still_since_s >= settle_s
+
+        if not await self._wait_navdata(settled, sample, timeout_s):
+            raise CommandRefusedError(
+                f"the drone was not seen on the ground and still within {timeout_s:g} s; "
+                "the emergency is left as it is"
+            )
+        latest = nav.latest.value
+        if latest is not None and not latest.state & DroneState.EMERGENCY:
+            return True
+        log.info("emergency_clearing")
+        self.emergency(hold_s)
+        cleared = await self._wait_navdata(
+            lambda s: not s.state & DroneState.EMERGENCY, None, timeout_s
+        )
+        if not cleared:
+            at.clear_emergency()
+            self._emergency_from = None
+            raise CommandRefusedError(
+                f"the drone stayed in emergency {timeout_s:g} s after the toggle; "
+                "its cause may persist (a blocked motor, a fault): check the drone"
+            )
+        log.info("emergency_cleared")
+        return True
+
+    @staticmethod
+    def _on_ground_still(
+        sample: NavdataSample, max_speed_m_s: float, max_altitude_m: float
+    ) -> bool:
+        demo = sample.demo
+        if sample.state & DroneState.FLYING or demo is None:
+            return False
+        speed_m_s = math.sqrt(demo.vx_m_s**2 + demo.vy_m_s**2 + demo.vz_m_s**2)
+        return (
+            demo.ctrl_state in _ON_GROUND_CTRL
+            and speed_m_s <= max_speed_m_s
+            and demo.altitude_m <= max_altitude_m
+        )
+
+    async def _wait_navdata(
+        self, predicate: _Predicate, first: NavdataSample | None, timeout_s: float
+    ) -> bool:
+        """Whether `predicate` held for `first` or a newer sample within `timeout_s`."""
+        _, nav, _ = self._channels()
+        if first is not None and predicate(first):
+            return True
+        deadline_s = monotonic_s() + timeout_s
+        version = nav.latest.version
+        while (remaining_s := deadline_s - monotonic_s()) > 0:
+            try:
+                version, sample = await nav.latest.wait_newer(version, remaining_s)
+            except TimeoutError:
+                return False
+            except StopAsyncIteration:
+                raise LinkLostError("the navdata channel closed") from None
+            if predicate(sample):
+                return True
+        return False
 
     def hover(self) -> None:
         at, _, _ = self._channels()
@@ -460,23 +656,24 @@ class Drone:
     async def configure(self, key: str, value: str) -> None:
         """Set one configuration key with the acknowledged handshake.
 
-        CONFIG (preceded by CONFIG_IDS once multiconfig is on), wait for state bit 6
-        (COMMAND_ACK), send CTRL 5,0, wait for bit 6 to clear; each step resends its
-        command every `config_resend_s` and the whole handshake raises
-        `ConfigHandshakeError` after `config_timeout_s`. Session-level keys (anything not
-        general / network / pic / syslog) first set up the session, profile and
-        application ids, once per connection.
+        CONFIG_IDS + CONFIG, wait for state bit 6 (COMMAND_ACK), send CTRL 5,0, wait for
+        bit 6 to clear; each step resends its commands every `config_resend_s` and the
+        whole handshake raises `ConfigHandshakeError` after `config_timeout_s`. The first
+        configure of a connection sets up this client's session, profile and application
+        ids first: a drone that an earlier client left in its multiconfig session (the
+        drone keeps it until it reboots) ignores every CONFIG whose CONFIG_IDS does not
+        name its current session, general keys included.
         """
         self._channels()
         async with self._config_lock:
-            category = key.split(":", 1)[0]
-            if not self._ids_ready and category not in _COMMON_CATEGORIES:
+            if not self._ids_ready:
                 await self._setup_ids()
             await self._handshake(key, value)
 
     async def _setup_ids(self) -> None:
-        # Order matters to the firmware: a session first, then the profile and application
-        # inside it, each with CONFIG_IDS already naming the new ids.
+        # Order matters to the firmware: a session first (a CONFIG of custom:session_id is
+        # taken whatever session the drone is in), then the profile and application inside
+        # it, each with CONFIG_IDS already naming the new ids.
         self._ids_ready = True
         try:
             await self._handshake("custom:session_id", self.session_id)
@@ -493,9 +690,8 @@ class Drone:
         )
 
     def _config_commands(self, key: str, value: str) -> tuple[at_codec.AtCommand, ...]:
+        # CONFIG_IDS before every CONFIG, as the SDK's multiconfig clients do.
         config = at_codec.Config(key=key, value=value)
-        if not self._ids_ready:
-            return (config,)
         ids = at_codec.ConfigIds(
             session_id=self.session_id, user_id=self.profile_id, application_id=self.application_id
         )

@@ -30,6 +30,11 @@ class LinkLostError(ArdroneError):
     """Nothing valid arrived from the drone within the link timeout."""
 
 
+class DroneRebootedError(LinkLostError):
+    """The drone restarted under the client (its navdata began again from boot): the
+    flight it was in is over, and the client no longer asks it to take off."""
+
+
 class ConfigHandshakeError(ArdroneError):
     """The drone did not acknowledge a configuration change in time."""
 

@@ -171,12 +171,16 @@ async def test_connect_leaves_bootstrap_with_acknowledged_navdata_demo() -> None
         assert drone.navdata_latest is not None
         assert not peer.state & DroneState.NAVDATA_BOOTSTRAP
         configs = peer.of_type(at.Config)
-        assert [c.command for c in configs][:1] == [at.Config("general:navdata_demo", "TRUE")]
-        # A common key needs no multiconfig: no CONFIG_IDS was sent for it.
-        assert peer.of_type(at.ConfigIds) == []
+        # The session comes first (a drone left in another client's session ignores any
+        # CONFIG without matching CONFIG_IDS), then navdata_demo, each after CONFIG_IDS.
+        keys = [c.command.key for c in configs if isinstance(c.command, at.Config)]
+        assert keys.index("custom:session_id") < keys.index("general:navdata_demo")
+        demo = next(c for c in configs if c.command == at.Config("general:navdata_demo", "TRUE"))
+        ids = at.ConfigIds(drone.session_id, drone.profile_id, drone.application_id)
+        assert any(r.command == ids and r.seq == demo.seq - 1 for r in peer.commands)
         # The ACK was cleared with CTRL 5,0 after the CONFIG.
         ctrl = [r for r in peer.of_type(at.Ctrl) if r.command == at.Ctrl(5, 0)]
-        assert ctrl and ctrl[0].seq > configs[0].seq
+        assert ctrl and ctrl[-1].seq > demo.seq
         assert not peer.state & DroneState.COMMAND_ACK
         # Once out of bootstrap the peer sends demo packets and the client sees them.
         sample = await drone.navdata().receive(timeout_s=1.0)
@@ -362,9 +366,9 @@ async def test_session_config_sets_up_multiconfig_then_config_ids_before_each_co
         await drone.configure("general:navdata_demo", "TRUE")
     ids = at.ConfigIds("0a1b2c3d", drone.profile_id, drone.application_id)
     cmds = [r.command for r in peer.commands if isinstance(r.command, at.Config | at.ConfigIds)]
-    # After the plain bootstrap CONFIG, each CONFIG (resends included) follows CONFIG_IDS.
-    assert cmds[0] == at.Config("general:navdata_demo", "TRUE")
-    rest = cmds[1:]
+    # Each CONFIG (resends included), from the very first one, follows CONFIG_IDS.
+    assert cmds[0] == ids
+    rest = cmds
     for i, c in enumerate(rest):
         if isinstance(c, at.Config):
             assert rest[i - 1] == ids, (i, rest)
@@ -409,7 +413,8 @@ async def test_config_handshake_times_out_without_ack() -> None:
         peer.drone(navdata_demo=None, config_timeout_s=0.3) as drone,
     ):
         t0 = monotonic_s()
-        with pytest.raises(ConfigHandshakeError, match="general:navdata_demo"):
+        # The first configure of a connection sets up the session first: that step names itself.
+        with pytest.raises(ConfigHandshakeError, match="custom:session_id"):
             await drone.configure("general:navdata_demo", "TRUE")
         assert 0.25 < monotonic_s() - t0 < 1.5
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import structlog
 
@@ -36,14 +36,19 @@ class AtStats:
 
 
 class _AtProtocol(asyncio.DatagramProtocol):
-    def __init__(self, stats: AtStats) -> None:
-        self._stats = stats
+    def __init__(self, channel: AtChannel) -> None:
+        self._channel = channel
 
     def error_received(self, exc: Exception) -> None:
         # ICMP port unreachable while the drone boots, or a Wi-Fi hiccup: keep sending,
         # the keepalive is what brings the link back.
-        self._stats.send_errors += 1
+        self._channel.stats.send_errors += 1
         log.debug("at_send_error", error=str(exc))
+        for listener in self._channel.error_listeners:
+            try:
+                listener(exc)
+            except Exception:
+                log.exception("at_error_listener_failed")
 
 
 class AtChannel:
@@ -75,6 +80,9 @@ class AtChannel:
         self._emergency_until_s = -math.inf
         self._pcmd: at_codec.Pcmd = at_codec.HOVER
         self._pcmd_set_s = 0.0
+        # Called with each send error the socket reports (ICMP port unreachable: nothing
+        # listens on the drone's AT port, so the drone program is not running).
+        self.error_listeners: list[Callable[[Exception], None]] = []
 
     # -- state the keepalive repeats -------------------------------------------------------
 
@@ -167,7 +175,7 @@ class AtChannel:
     async def start(self, *, keepalive: bool = True) -> None:
         loop = asyncio.get_running_loop()
         transport, _ = await loop.create_datagram_endpoint(
-            lambda: _AtProtocol(self.stats), remote_addr=self._addr
+            lambda: _AtProtocol(self), remote_addr=self._addr
         )
         self._transport = transport
         if keepalive:
