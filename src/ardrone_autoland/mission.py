@@ -37,7 +37,7 @@ from ardrone_autoland.config import LandingConfig, landing_pad, vision_kwargs
 from ardrone_autoland.control import AbortReason, Command, Phase
 from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.control.pilot import PilotConfig, PilotState
-from ardrone_autoland.errors import LinkLostError, MissionAborted, StreamClosedError
+from ardrone_autoland.errors import ArdroneError, LinkLostError, MissionAborted, StreamClosedError
 from ardrone_autoland.estimation import Estimate, EstimatorParams, NavReading, estimate_at
 from ardrone_autoland.geometry import camera_tilt_from_navdata, world_to_heading
 
@@ -854,6 +854,7 @@ async def run_landing(
     detector: Detector | None = None,
     takeoff: bool = True,
     now: Callable[[], float] = clock.monotonic_s,
+    clear_touchdown_emergency: bool = True,
 ) -> LandingResult:
     """Take off (unless already flying), find the marker and land on it.
 
@@ -865,6 +866,11 @@ async def run_landing(
     ``control.pilot.tick`` to change what it does. ``detector`` (a :class:`Detector`, such
     as ``vision.MarkerDetector``) replaces the one built from ``config``. ``on_update``
     receives a :class:`MissionUpdate` after each tick; its return value is ignored.
+    ``clear_touchdown_emergency``: after a landing that ended with this call's own
+    touchdown motor cut (the emergency toggle), leave emergency once navdata shows the
+    drone on the ground and still (``drone.clear_emergency()``, when the client has one),
+    so the drone is ready for the next flight. Never after an emergency this call did not
+    cause (a crash, a second Ctrl-C, the drone's own cut-out).
 
     Returns a :class:`LandingResult`; ``landed`` is true only when the drone came down on
     the marker. Raises :class:`LinkLostError` when navdata stops, and re-raises any other
@@ -948,4 +954,21 @@ async def run_landing(
         still_airborne = not ok
         if not ok and landed:
             landed, reason = False, "land command sent but the drone did not report landed"
+    if clear_touchdown_emergency and landed and not still_airborne and runner.emergency_sent:
+        # Issue 15: our own touchdown cut (the only emergency a landed outcome sends).
+        await _clear_touchdown_emergency(drone, runner)
     return runner.result(landed, reason, flew=airborne, airborne=still_airborne)
+
+
+async def _clear_touchdown_emergency(drone: LandingDrone, runner: _Runner) -> None:
+    """Leave the emergency of our own touchdown cut; a failure is recorded, not raised."""
+    clear = getattr(drone, "clear_emergency", None)  # optional in LandingDrone
+    if clear is None:
+        runner.event("emergency_left_set", reason="the client has no clear_emergency()")
+        return
+    try:
+        cleared = await clear()
+    except ArdroneError as error:
+        runner.event("emergency_not_cleared", error=str(error))
+        return
+    runner.event("emergency_cleared" if cleared else "emergency_not_set")

@@ -17,12 +17,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+import structlog.testing
 
 from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.errors import CommandRefusedError, ConfigHandshakeError, LinkLostError
 from ardrone_autoland.protocol import at
-from ardrone_autoland.protocol.navdata import Demo, DroneState, Navdata, build_navdata
+from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Navdata, build_navdata
 from ardrone_autoland.transport.navdata import NAVDATA_START, sequence_is_newer
 
 
@@ -56,6 +57,9 @@ class FakePeer:
     start_times: list[float] = field(default_factory=list)
     client_addr: tuple[str, int] | None = None
     paused: bool = False
+    demo: Demo = field(default_factory=lambda: Demo(altitude_m=1.0))
+    toggle_emergency: bool = False  # each rising edge of REF bit 8 toggles emergency
+    emergency_bit: bool = False  # the last REF's bit 8
     at_port: int = 0
     navdata_port: int = 0
 
@@ -109,6 +113,10 @@ class FakePeer:
                 self.state &= ~DroneState.COMMAND_ACK
             elif isinstance(command, at.Comwdg):
                 self.state &= ~DroneState.COM_WATCHDOG
+            elif isinstance(command, at.Ref) and self.toggle_emergency:
+                if command.emergency and not self.emergency_bit:
+                    self.state ^= DroneState.EMERGENCY
+                self.emergency_bit = command.emergency
 
     def of_type(self, cls: type) -> list[Received]:
         return [r for r in self.commands if isinstance(r.command, cls)]
@@ -134,7 +142,7 @@ class FakePeer:
         if state & DroneState.NAVDATA_BOOTSTRAP:
             nav = Navdata(state=state, sequence=sequence)
         else:
-            nav = Navdata(state=state, sequence=sequence, options=(Demo(altitude_m=1.0),))
+            nav = Navdata(state=state, sequence=sequence, options=(self.demo,))
         return build_navdata(nav)
 
     def send(self, data: bytes) -> None:
@@ -681,3 +689,65 @@ async def test_drone_frames_from_video_port(fixtures_dir: Path) -> None:
     finally:
         server.close()
         await server.wait_closed()
+
+
+# -- leaving emergency ---------------------------------------------------------------------
+
+
+def _emergency_refs(peer: FakePeer) -> list[Received]:
+    return [r for r in peer.of_type(at.Ref) if r.command.emergency]  # type: ignore[attr-defined]
+
+
+async def test_clear_emergency_toggles_once_when_landed_and_still() -> None:
+    landed = Demo(ctrl_state=CtrlState.DEFAULT, altitude_m=0.0)
+    async with FakePeer(demo=landed, toggle_emergency=True) as peer, peer.drone() as drone:
+        peer.state |= DroneState.EMERGENCY
+        await asyncio.sleep(0.1)
+        t0 = monotonic_s()
+        assert await drone.clear_emergency(settle_s=0.2, timeout_s=2.0)
+        assert monotonic_s() - t0 >= 0.2  # it waited to see the drone still first
+        assert not peer.state & DroneState.EMERGENCY
+        await asyncio.sleep(0.1)  # a few keepalives after the change
+        refs = [r.command for r in peer.of_type(at.Ref)]
+        assert not any(r.takeoff for r in refs)  # type: ignore[attr-defined]
+        first = _emergency_refs(peer)[0]
+        # One rising edge: the bit is held, then dropped, never raised again.
+        after = [r for r in peer.of_type(at.Ref) if r.seq > first.seq]
+        bits = [bool(r.command.emergency) for r in after]  # type: ignore[attr-defined]
+        assert bits.count(True) < len(bits) and True not in bits[bits.index(False) :]
+        assert not await drone.clear_emergency()  # not in emergency: nothing to do
+
+
+@pytest.mark.parametrize(
+    ("state", "demo"),
+    [
+        (DroneState.FLYING, Demo(ctrl_state=CtrlState.HOVERING, altitude_m=1.0)),
+        (DroneState(0), Demo(ctrl_state=CtrlState.DEFAULT, altitude_m=0.9)),  # falling
+        (DroneState(0), Demo(ctrl_state=CtrlState.DEFAULT, vz_m_s=-0.8)),
+    ],
+    ids=["flying", "high", "moving"],
+)
+async def test_clear_emergency_refuses_unless_on_the_ground(state: DroneState, demo: Demo) -> None:
+    async with FakePeer(demo=demo, toggle_emergency=True) as peer, peer.drone() as drone:
+        peer.state |= DroneState.EMERGENCY | state
+        await asyncio.sleep(0.1)
+        with pytest.raises(CommandRefusedError, match="not seen on the ground"):
+            await drone.clear_emergency(timeout_s=0.4)
+        assert _emergency_refs(peer) == []
+        assert peer.state & DroneState.EMERGENCY
+
+
+@pytest.mark.parametrize(("altitude_m", "level"), [(0.18, "info"), (1.2, "warning")])
+async def test_a_cut_at_touchdown_height_is_logged_as_expected_a_cut_higher_up_warns(
+    altitude_m: float, level: str
+) -> None:
+    flying = Demo(ctrl_state=CtrlState.FLYING, altitude_m=altitude_m)
+    async with (
+        FakePeer(state=DroneState.FLYING, demo=flying) as peer,
+        peer.drone(navdata_demo=None) as drone,
+    ):
+        await asyncio.sleep(0.1)
+        with structlog.testing.capture_logs() as logs:
+            drone.emergency()
+        rows = [r for r in logs if r["event"] == "emergency_toggled"]
+        assert [r["log_level"] for r in rows] == [level]

@@ -24,7 +24,8 @@ from typing import TYPE_CHECKING, Any, Literal, TypeVar
 import click
 import structlog
 
-from ardrone_autoland.cli._logging import configure_logging
+from ardrone_autoland.cli._logging import STATUS_LINE, configure_logging
+from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.config import (
     LandingConfig,
     config_from_dict,
@@ -32,7 +33,8 @@ from ardrone_autoland.config import (
     load_config,
 )
 from ardrone_autoland.config import landing_pad as pad_from_config
-from ardrone_autoland.errors import ArdroneError, ConfigError, LinkLostError
+from ardrone_autoland.errors import ArdroneError, ConfigError, DroneRebootedError, LinkLostError
+from ardrone_autoland.protocol.navdata import DroneState
 
 if TYPE_CHECKING:
     # Types only: the client, the mission and the simulator are imported when flying, so
@@ -448,6 +450,9 @@ async def _fly(
         interrupts.drone = drone
         status: _StatusLine | _StatusLog = _StatusLine() if status_line else _StatusLog()
         task = asyncio.create_task(run_landing(drone, config, recorder=recorder, on_update=status))
+        # The mission's updates start once airborne; until then show take-off from navdata.
+        takeoff_status = asyncio.create_task(_watch_takeoff(drone, status))
+        task.add_done_callback(lambda _: takeoff_status.cancel())
         interrupts.landing_task = task
         code: int
         summary: dict[str, Any] = {"host": host, "sim": sim_scenario is not None}
@@ -472,11 +477,15 @@ async def _fly(
                     code = EXIT_INTERRUPTED
         except LinkLostError as exc:
             status.clear()
+            rebooted = isinstance(exc, DroneRebootedError)
             _echo_result(
-                f"link lost: {exc}. The drone's own watchdog hovers and then lands it "
+                f"{exc}. The client stopped asking it to take off, so it stays on the "
+                "ground; go and check on it."
+                if rebooted
+                else f"link lost: {exc}. The drone's own watchdog hovers and then lands it "
                 "when it stops hearing commands; go and check on it."
             )
-            summary.update(outcome="link_lost", reason=str(exc))
+            summary.update(outcome="drone_rebooted" if rebooted else "link_lost", reason=str(exc))
             code = EXIT_LINK_LOST
         except ArdroneError as exc:
             status.clear()
@@ -515,6 +524,14 @@ async def _fly(
                 _echo_result(f"landed in {result.duration_s:.1f} s (distance unknown)")
             else:
                 _echo_result(f"aborted: {result.reason}")
+            latest = drone.navdata_latest
+            if latest is not None and latest.state & DroneState.EMERGENCY and not result.airborne:
+                _echo_result(
+                    "the drone is in emergency (motors cut): once it is on the ground and "
+                    f"safe, clear it with `{_reset_command(host, ports)}`"
+                )
+            elif result.landed:
+                _echo_result("on the ground, out of emergency: ready for the next flight")
             if result.airborne:
                 _echo_result("warning: the drone has not reported landed; go and check on it")
             summary.update(
@@ -590,13 +607,24 @@ def _echo_result(text: str) -> None:
     click.echo(text)
 
 
+def _reset_command(host: str, ports: dict[str, int]) -> str:
+    """The `autoland reset` line for this drone (ports only where not the drone's own)."""
+    parts = ["autoland reset", f"--host {host}"]
+    for name, default in (("at_port", 5556), ("navdata_port", 5554)):
+        if ports.get(name, default) != default:
+            parts.append(f"--{name.replace('_', '-')} {ports[name]}")
+    return " ".join(parts)
+
+
 class _StatusLog:
     """Off a terminal: one structlog ``status`` line per second."""
 
     def __init__(self) -> None:
         self.last_s = -math.inf
+        self.updates = 0
 
     def __call__(self, update: MissionUpdate) -> None:
+        self.updates += 1
         if update.t_s - self.last_s < 1.0:
             return
         self.last_s = update.t_s
@@ -605,6 +633,18 @@ class _StatusLog:
     def clear(self) -> None:
         pass
 
+    def takeoff(self, t_s: float, altitude_m: float, battery_pct: float) -> None:
+        if self.updates or t_s - self.last_s < 1.0:
+            return
+        self.last_s = t_s
+        log.info(
+            "status",
+            t_s=round(t_s, 2),
+            phase="takeoff",
+            height_m=round(altitude_m, 3),
+            battery_pct=battery_pct,
+        )
+
 
 class _StatusLine:
     """On a terminal: one line rewritten in place, at most 10 times a second."""
@@ -612,9 +652,10 @@ class _StatusLine:
     def __init__(self) -> None:
         self.last_s = -math.inf
         self.phase = ""
-        self.width = 0
+        self.updates = 0
 
     def __call__(self, update: MissionUpdate) -> None:
+        self.updates += 1
         if update.phase != self.phase:
             self.clear()
             click.echo(f"{update.t_s:6.1f} s  phase {update.phase}", err=True)
@@ -636,15 +677,40 @@ class _StatusLine:
             f"{update.t_s:6.1f} s {update.phase:<9} {where}  to marker {dist}  {video}  "
             f"battery {battery}  link {update.link_pct:3.0f} %"
         )
-        self.width = max(self.width, len(text))
-        sys.stderr.write("\r" + text.ljust(self.width))
-        sys.stderr.flush()
+        STATUS_LINE.draw(text)
 
     def clear(self) -> None:
-        if self.width:
-            sys.stderr.write("\r" + " " * self.width + "\r")
-            sys.stderr.flush()
-            self.width = 0
+        STATUS_LINE.clear()
+
+    def takeoff(self, t_s: float, altitude_m: float, battery_pct: float) -> None:
+        """The take-off, before the mission's first update: time, height, battery."""
+        if self.updates or t_s - self.last_s < 0.1:
+            return
+        self.last_s = t_s
+        if self.phase != "takeoff":
+            self.clear()
+            click.echo(f"{t_s:6.1f} s  phase takeoff", err=True)
+            self.phase = "takeoff"
+        STATUS_LINE.draw(
+            f"{t_s:6.1f} s {'TAKEOFF':<9} h {altitude_m:4.2f} m  battery {battery_pct:3.0f} %"
+        )
+
+
+async def _watch_takeoff(drone: Drone, status: _StatusLine | _StatusLog) -> None:
+    """Feed `status.takeoff` from navdata until the mission sends its first update."""
+    start_s = monotonic_s()
+    stream = drone.navdata()
+    try:
+        async for sample in stream:
+            demo = sample.demo
+            if status.updates:
+                return
+            if demo is not None and sample.state & DroneState.FLYING:
+                status.takeoff(monotonic_s() - start_s, demo.altitude_m, demo.battery_pct)
+    except ArdroneError:
+        return  # the mission reports a lost link itself
+    finally:
+        await stream.aclose()
 
 
 def _status_fields(update: MissionUpdate) -> dict[str, Any]:
