@@ -125,9 +125,34 @@ def flight_series(records: Sequence[dict[str, Any]], header: dict[str, Any]) -> 
         elif kind == "phase":
             s["phases"].append((t, str(r["phase"])))
     s["end_t"] = last_t
-    marker = (header.get("config") or {}).get("marker") or {}
+    config = header.get("config") or {}
+    marker = config.get("marker") or {}
     s["marker_size_m"] = float(marker.get("marker_size_m", 0.13))
+    s["start_xy"], s["start_source"] = _known_start(records, config)
     return s
+
+
+def _known_start(
+    records: Sequence[dict[str, Any]], config: dict[str, Any]
+) -> tuple[tuple[float, float] | None, str | None]:
+    """Where the flight started, as far as the estimate really knew it.
+
+    Before the first marker fix the filter holds the position the user gave with
+    ``--target-m``, or (0, 0), the marker centre, when none was given: that is not a
+    position anyone knew. So: the given position if there was one, else the first fix,
+    else None (the marker was never seen).
+    """
+    target = (config.get("mission") or {}).get("target_m") or (0.0, 0.0)
+    if any(float(v) != 0.0 for v in target):
+        start = next((r for r in records if r.get("kind") == "start"), None)
+        if start is not None and start.get("position_m"):
+            x, y = start["position_m"][:2]
+            return (float(x), float(y)), "--target-m"
+    fix = next((r for r in records if r.get("kind") == "detection" and r.get("observation")), None)
+    if fix is not None:
+        x, y = fix["observation"]["camera_position_m"][:2]
+        return (float(x), float(y)), "first marker fix"
+    return None, None
 
 
 def plot_landing(s: dict[str, Any], *, title: str = "") -> Figure:
@@ -199,8 +224,12 @@ def plot_landing(s: dict[str, Any], *, title: str = "") -> Figure:
     track.plot(
         [v * cm for v in s["vis_x"]], [v * cm for v in s["vis_y"]], ".", ms=3, label="vision"
     )
+    if s.get("start_xy") is not None:
+        x, y = s["start_xy"]
+        track.plot(x * cm, y * cm, "go", label=f"start ({s['start_source']})")
+    else:
+        track.plot([], [], " ", label="no start: the marker was never seen")
     if s["est_x"]:
-        track.plot(s["est_x"][0] * cm, s["est_y"][0] * cm, "go", label="start")
         track.plot(s["est_x"][-1] * cm, s["est_y"][-1] * cm, "rx", ms=9, label="end")
     track.set_aspect("equal", adjustable="datalim")
     track.set_xlabel("x (cm, marker frame)")
