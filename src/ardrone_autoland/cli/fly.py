@@ -25,7 +25,6 @@ import click
 import structlog
 
 from ardrone_autoland.cli._logging import STATUS_LINE, configure_logging
-from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.config import (
     LandingConfig,
     config_from_dict,
@@ -698,7 +697,7 @@ class _StatusLine:
 
 async def _watch_takeoff(drone: Drone, status: _StatusLine | _StatusLog) -> None:
     """Feed `status.takeoff` from navdata until the mission sends its first update."""
-    start_s = monotonic_s()
+    start_s: float | None = None  # the first flying packet: about when take-off was sent
     stream = drone.navdata()
     try:
         async for sample in stream:
@@ -706,7 +705,8 @@ async def _watch_takeoff(drone: Drone, status: _StatusLine | _StatusLog) -> None
             if status.updates:
                 return
             if demo is not None and sample.state & DroneState.FLYING:
-                status.takeoff(monotonic_s() - start_s, demo.altitude_m, demo.battery_pct)
+                start_s = sample.received_s if start_s is None else start_s
+                status.takeoff(sample.received_s - start_s, demo.altitude_m, demo.battery_pct)
     except ArdroneError:
         return  # the mission reports a lost link itself
     finally:
