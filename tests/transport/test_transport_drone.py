@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import itertools
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,7 +25,7 @@ from ardrone_autoland.drone import Drone
 from ardrone_autoland.errors import CommandRefusedError, ConfigHandshakeError, LinkLostError
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Navdata, build_navdata
-from ardrone_autoland.transport.navdata import NAVDATA_START, sequence_is_newer
+from ardrone_autoland.transport.navdata import NAVDATA_START, NavdataChannel, sequence_is_newer
 
 
 @dataclass
@@ -751,3 +752,50 @@ async def test_a_cut_at_touchdown_height_is_logged_as_expected_a_cut_higher_up_w
             drone.emergency()
         rows = [r for r in logs if r["event"] == "emergency_toggled"]
         assert [r["log_level"] for r in rows] == [level]
+
+
+def test_navdata_source_port_is_the_request_port_unless_configured() -> None:
+    packet = build_navdata(Navdata(state=DroneState(0), sequence=5, options=(Demo(),)))
+    default = NavdataChannel("127.0.0.1", 5554)
+    default._datagram(packet, "127.0.0.1", 40000)
+    default._datagram(packet, "127.0.0.2", 5554)
+    assert default.stats.dropped_foreign == 2 and default.stats.received == 0
+    default._datagram(packet, "127.0.0.1", 5554)
+    assert default.stats.received == 1
+    moved = NavdataChannel("127.0.0.1", 5554, source_port=40000)  # a fake answering elsewhere
+    moved._datagram(packet, "127.0.0.1", 5554)
+    moved._datagram(packet, "127.0.0.1", 40000)
+    assert moved.stats.dropped_foreign == 1 and moved.stats.received == 1
+
+
+def _feed(channel: NavdataChannel, *seqs: int) -> None:
+    for seq in seqs:
+        packet = build_navdata(Navdata(state=DroneState(0), sequence=seq, options=(Demo(),)))
+        channel._datagram(packet, "127.0.0.1", 5554)
+
+
+def test_a_restarted_counter_needs_a_run_and_a_quiet_link_and_a_jump_is_no_reboot() -> None:
+    reboots: list[str] = []
+    channel = NavdataChannel("127.0.0.1", 5554)
+    channel.add_reboot_listener(reboots.append)
+    _feed(channel, *range(5000, 5010))
+    _feed(channel, 1, 2, 3, 4)  # behind, but genuine packets just arrived: late ones
+    assert channel.stats.dropped_old == 4 and channel.stats.sequence_restarts == 0
+    time.sleep(0.25)  # nothing accepted for a while: a restart now counts after 3 packets
+    _feed(channel, 1, 2)
+    assert channel.stats.sequence_restarts == 0
+    _feed(channel, 3)
+    assert channel.stats.sequence_restarts == 1 and channel.stats.reboots == 1
+    assert reboots and "restarted at 1" in reboots[0]
+    assert channel.latest.value is not None and channel.latest.value.navdata.sequence == 3
+    _feed(channel, 4)
+    assert channel.stats.received == 10 + 2
+    # Far ahead: one packet is a forgery (dropped); a confirmed run after a quiet link is a
+    # resync, not a reboot.
+    _feed(channel, 10_000_000)
+    assert channel.stats.dropped_jump == 1
+    time.sleep(0.25)
+    _feed(channel, 20_000_001, 20_000_002)  # not a continuation of the forged one
+    assert channel.stats.sequence_restarts == 1
+    _feed(channel, 20_000_003)
+    assert channel.stats.sequence_restarts == 2 and channel.stats.reboots == 1
