@@ -12,12 +12,12 @@ takes the drone out of bootstrap mode by setting ``general:navdata_demo``, and s
 video channel. Leaving the block for any reason (exception, cancellation, Ctrl-C) sends
 land while the drone is airborne, then stops every task and closes every socket.
 
-The take-off bit of REF is "stay flying": the client withdraws it by itself, and never
-sets it again unless `takeoff()` is called, when the drone it flew may be gone: a reboot
+REF's take-off bit means "stay flying", and a drone that rebooted takes it as "take off".
+So the client withdraws the bit by itself whenever the drone it flew may be gone: a reboot
 (navdata starting again from boot), the navdata link lost, the AT port unreachable (the
-drone program stopped), or navdata showing the drone landed when nobody asked it to land.
-A rebooted drone is then never told to take off again: `takeoff()` raises
-`DroneRebootedError`, and so do the navdata streams, once.
+drone program stopped), or navdata showing the drone landed with no land asked for. Only
+`takeoff()` sets it again, and after a reboot `takeoff()` raises `DroneRebootedError`, as
+every navdata stream does once.
 
 Commands are plain methods that send at once (the AT keepalive repeats the current REF and
 PCMD every 30 ms); `configure` and `use_camera` are coroutines because they wait for the
