@@ -12,18 +12,20 @@ import asyncio
 import contextlib
 import itertools
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+import structlog.testing
 
 from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.errors import CommandRefusedError, ConfigHandshakeError, LinkLostError
 from ardrone_autoland.protocol import at
-from ardrone_autoland.protocol.navdata import Demo, DroneState, Navdata, build_navdata
-from ardrone_autoland.transport.navdata import NAVDATA_START, sequence_is_newer
+from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Navdata, build_navdata
+from ardrone_autoland.transport.navdata import NAVDATA_START, NavdataChannel, sequence_is_newer
 
 
 @dataclass
@@ -56,6 +58,9 @@ class FakePeer:
     start_times: list[float] = field(default_factory=list)
     client_addr: tuple[str, int] | None = None
     paused: bool = False
+    demo: Demo = field(default_factory=lambda: Demo(altitude_m=1.0))
+    toggle_emergency: bool = False  # each rising edge of REF bit 8 toggles emergency
+    emergency_bit: bool = False  # the last REF's bit 8
     at_port: int = 0
     navdata_port: int = 0
 
@@ -109,6 +114,10 @@ class FakePeer:
                 self.state &= ~DroneState.COMMAND_ACK
             elif isinstance(command, at.Comwdg):
                 self.state &= ~DroneState.COM_WATCHDOG
+            elif isinstance(command, at.Ref) and self.toggle_emergency:
+                if command.emergency and not self.emergency_bit:
+                    self.state ^= DroneState.EMERGENCY
+                self.emergency_bit = command.emergency
 
     def of_type(self, cls: type) -> list[Received]:
         return [r for r in self.commands if isinstance(r.command, cls)]
@@ -134,7 +143,7 @@ class FakePeer:
         if state & DroneState.NAVDATA_BOOTSTRAP:
             nav = Navdata(state=state, sequence=sequence)
         else:
-            nav = Navdata(state=state, sequence=sequence, options=(Demo(altitude_m=1.0),))
+            nav = Navdata(state=state, sequence=sequence, options=(self.demo,))
         return build_navdata(nav)
 
     def send(self, data: bytes) -> None:
@@ -171,12 +180,16 @@ async def test_connect_leaves_bootstrap_with_acknowledged_navdata_demo() -> None
         assert drone.navdata_latest is not None
         assert not peer.state & DroneState.NAVDATA_BOOTSTRAP
         configs = peer.of_type(at.Config)
-        assert [c.command for c in configs][:1] == [at.Config("general:navdata_demo", "TRUE")]
-        # A common key needs no multiconfig: no CONFIG_IDS was sent for it.
-        assert peer.of_type(at.ConfigIds) == []
+        # The session comes first (a drone left in another client's session ignores any
+        # CONFIG without matching CONFIG_IDS), then navdata_demo, each after CONFIG_IDS.
+        keys = [c.command.key for c in configs if isinstance(c.command, at.Config)]
+        assert keys.index("custom:session_id") < keys.index("general:navdata_demo")
+        demo = next(c for c in configs if c.command == at.Config("general:navdata_demo", "TRUE"))
+        ids = at.ConfigIds(drone.session_id, drone.profile_id, drone.application_id)
+        assert any(r.command == ids and r.seq == demo.seq - 1 for r in peer.commands)
         # The ACK was cleared with CTRL 5,0 after the CONFIG.
         ctrl = [r for r in peer.of_type(at.Ctrl) if r.command == at.Ctrl(5, 0)]
-        assert ctrl and ctrl[0].seq > configs[0].seq
+        assert ctrl and ctrl[-1].seq > demo.seq
         assert not peer.state & DroneState.COMMAND_ACK
         # Once out of bootstrap the peer sends demo packets and the client sees them.
         sample = await drone.navdata().receive(timeout_s=1.0)
@@ -362,9 +375,9 @@ async def test_session_config_sets_up_multiconfig_then_config_ids_before_each_co
         await drone.configure("general:navdata_demo", "TRUE")
     ids = at.ConfigIds("0a1b2c3d", drone.profile_id, drone.application_id)
     cmds = [r.command for r in peer.commands if isinstance(r.command, at.Config | at.ConfigIds)]
-    # After the plain bootstrap CONFIG, each CONFIG (resends included) follows CONFIG_IDS.
-    assert cmds[0] == at.Config("general:navdata_demo", "TRUE")
-    rest = cmds[1:]
+    # Each CONFIG (resends included), from the very first one, follows CONFIG_IDS.
+    assert cmds[0] == ids
+    rest = cmds
     for i, c in enumerate(rest):
         if isinstance(c, at.Config):
             assert rest[i - 1] == ids, (i, rest)
@@ -409,7 +422,8 @@ async def test_config_handshake_times_out_without_ack() -> None:
         peer.drone(navdata_demo=None, config_timeout_s=0.3) as drone,
     ):
         t0 = monotonic_s()
-        with pytest.raises(ConfigHandshakeError, match="general:navdata_demo"):
+        # The first configure of a connection sets up the session first: that step names itself.
+        with pytest.raises(ConfigHandshakeError, match="custom:session_id"):
             await drone.configure("general:navdata_demo", "TRUE")
         assert 0.25 < monotonic_s() - t0 < 1.5
 
@@ -676,3 +690,112 @@ async def test_drone_frames_from_video_port(fixtures_dir: Path) -> None:
     finally:
         server.close()
         await server.wait_closed()
+
+
+# -- leaving emergency ---------------------------------------------------------------------
+
+
+def _emergency_refs(peer: FakePeer) -> list[Received]:
+    return [r for r in peer.of_type(at.Ref) if r.command.emergency]  # type: ignore[attr-defined]
+
+
+async def test_clear_emergency_toggles_once_when_landed_and_still() -> None:
+    landed = Demo(ctrl_state=CtrlState.DEFAULT, altitude_m=0.0)
+    async with FakePeer(demo=landed, toggle_emergency=True) as peer, peer.drone() as drone:
+        peer.state |= DroneState.EMERGENCY
+        await asyncio.sleep(0.1)
+        t0 = monotonic_s()
+        assert await drone.clear_emergency(settle_s=0.2, timeout_s=2.0)
+        assert monotonic_s() - t0 >= 0.2  # it waited to see the drone still first
+        assert not peer.state & DroneState.EMERGENCY
+        await asyncio.sleep(0.1)  # a few keepalives after the change
+        refs = [r.command for r in peer.of_type(at.Ref)]
+        assert not any(r.takeoff for r in refs)  # type: ignore[attr-defined]
+        first = _emergency_refs(peer)[0]
+        # One rising edge: the bit is held, then dropped, never raised again.
+        after = [r for r in peer.of_type(at.Ref) if r.seq > first.seq]
+        bits = [bool(r.command.emergency) for r in after]  # type: ignore[attr-defined]
+        assert bits.count(True) < len(bits) and True not in bits[bits.index(False) :]
+        assert not await drone.clear_emergency()  # not in emergency: nothing to do
+
+
+@pytest.mark.parametrize(
+    ("state", "demo"),
+    [
+        (DroneState.FLYING, Demo(ctrl_state=CtrlState.HOVERING, altitude_m=1.0)),
+        (DroneState(0), Demo(ctrl_state=CtrlState.DEFAULT, altitude_m=0.9)),  # falling
+        (DroneState(0), Demo(ctrl_state=CtrlState.DEFAULT, vz_m_s=-0.8)),
+    ],
+    ids=["flying", "high", "moving"],
+)
+async def test_clear_emergency_refuses_unless_on_the_ground(state: DroneState, demo: Demo) -> None:
+    async with FakePeer(demo=demo, toggle_emergency=True) as peer, peer.drone() as drone:
+        peer.state |= DroneState.EMERGENCY | state
+        await asyncio.sleep(0.1)
+        with pytest.raises(CommandRefusedError, match="not seen on the ground"):
+            await drone.clear_emergency(timeout_s=0.4)
+        assert _emergency_refs(peer) == []
+        assert peer.state & DroneState.EMERGENCY
+
+
+@pytest.mark.parametrize(("altitude_m", "level"), [(0.18, "info"), (1.2, "warning")])
+async def test_a_cut_at_touchdown_height_is_logged_as_expected_a_cut_higher_up_warns(
+    altitude_m: float, level: str
+) -> None:
+    flying = Demo(ctrl_state=CtrlState.FLYING, altitude_m=altitude_m)
+    async with (
+        FakePeer(state=DroneState.FLYING, demo=flying) as peer,
+        peer.drone(navdata_demo=None) as drone,
+    ):
+        await asyncio.sleep(0.1)
+        with structlog.testing.capture_logs() as logs:
+            drone.emergency()
+        rows = [r for r in logs if r["event"] == "emergency_toggled"]
+        assert [r["log_level"] for r in rows] == [level]
+
+
+def test_navdata_source_port_is_the_request_port_unless_configured() -> None:
+    packet = build_navdata(Navdata(state=DroneState(0), sequence=5, options=(Demo(),)))
+    default = NavdataChannel("127.0.0.1", 5554)
+    default._datagram(packet, "127.0.0.1", 40000)
+    default._datagram(packet, "127.0.0.2", 5554)
+    assert default.stats.dropped_foreign == 2 and default.stats.received == 0
+    default._datagram(packet, "127.0.0.1", 5554)
+    assert default.stats.received == 1
+    moved = NavdataChannel("127.0.0.1", 5554, source_port=40000)  # a fake answering elsewhere
+    moved._datagram(packet, "127.0.0.1", 5554)
+    moved._datagram(packet, "127.0.0.1", 40000)
+    assert moved.stats.dropped_foreign == 1 and moved.stats.received == 1
+
+
+def _feed(channel: NavdataChannel, *seqs: int) -> None:
+    for seq in seqs:
+        packet = build_navdata(Navdata(state=DroneState(0), sequence=seq, options=(Demo(),)))
+        channel._datagram(packet, "127.0.0.1", 5554)
+
+
+def test_a_restarted_counter_needs_a_run_and_a_quiet_link_and_a_jump_is_no_reboot() -> None:
+    reboots: list[str] = []
+    channel = NavdataChannel("127.0.0.1", 5554)
+    channel.add_reboot_listener(reboots.append)
+    _feed(channel, *range(5000, 5010))
+    _feed(channel, 1, 2, 3, 4)  # behind, but genuine packets just arrived: late ones
+    assert channel.stats.dropped_old == 4 and channel.stats.sequence_restarts == 0
+    time.sleep(0.25)  # nothing accepted for a while: a restart now counts after 3 packets
+    _feed(channel, 1, 2)
+    assert channel.stats.sequence_restarts == 0
+    _feed(channel, 3)
+    assert channel.stats.sequence_restarts == 1 and channel.stats.reboots == 1
+    assert reboots and "restarted at 1" in reboots[0]
+    assert channel.latest.value is not None and channel.latest.value.navdata.sequence == 3
+    _feed(channel, 4)
+    assert channel.stats.received == 10 + 2
+    # Far ahead: one packet is a forgery (dropped); a confirmed run after a quiet link is a
+    # resync, not a reboot.
+    _feed(channel, 10_000_000)
+    assert channel.stats.dropped_jump == 1
+    time.sleep(0.25)
+    _feed(channel, 20_000_001, 20_000_002)  # not a continuation of the forged one
+    assert channel.stats.sequence_restarts == 1
+    _feed(channel, 20_000_003)
+    assert channel.stats.sequence_restarts == 2 and channel.stats.reboots == 1

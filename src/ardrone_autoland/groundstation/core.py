@@ -85,6 +85,9 @@ class _Stage(Enum):
     DONE = "done"
 
 
+_BEFORE_PILOT = (_Stage.CAMERA, _Stage.VIDEO_CHECK, _Stage.TAKING_OFF)
+
+
 def pilot_config_from(config: LandingConfig) -> PilotConfig:
     """The pure pilot's configuration from the landing config."""
     marker = config.marker
@@ -313,6 +316,10 @@ class GroundStation:
         ctrl = int(reading.ctrl_state)
         if self._stage is _Stage.WAIT_NAVDATA:
             self._preflight(reading, now_s)
+        elif self.airborne and reading.emergency and self._stage in _BEFORE_PILOT:
+            # Motors cut before the pilot started (the pilot itself aborts on it later).
+            self._event("emergency", now_s)
+            self._finish(Outcome.ABORTED, "the drone went into emergency", now_s)
         elif self._stage is _Stage.TAKING_OFF:
             if ctrl in AIRBORNE_STATES:
                 if not self.taken_over:

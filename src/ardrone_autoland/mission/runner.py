@@ -24,7 +24,12 @@ import structlog
 from ardrone_autoland import clock
 from ardrone_autoland.config import LandingConfig
 from ardrone_autoland.detection import make_detector
-from ardrone_autoland.errors import LinkLostError, MissionAborted, StreamClosedError
+from ardrone_autoland.errors import (
+    ArdroneError,
+    LinkLostError,
+    MissionAborted,
+    StreamClosedError,
+)
 from ardrone_autoland.groundstation import (
     ActionKind,
     Controller,
@@ -94,6 +99,12 @@ class _Adapter:
         self.on_update, self.detector, self.now = on_update, detector, now
         self.wake = asyncio.Event()
         self.commands = asyncio.Lock()  # actions run in the order the core asked for them
+
+    def event(self, name: str, **fields: object) -> None:
+        """An event of the adapter's own (after the core is done), recorded and logged."""
+        log.info(name, **fields)
+        if self.recorder is not None:
+            self.recorder.record("event", self.now(), event=name, **fields)
 
     async def flush(self) -> None:
         """Write the core's records, then carry out its actions in order."""
@@ -250,6 +261,7 @@ async def run_landing(
     detector: Detector | None = None,
     takeoff: bool = True,
     now: Callable[[], float] = clock.monotonic_s,
+    clear_touchdown_emergency: bool = True,
 ) -> LandingResult:
     """Take off (unless already flying), find the marker and land on it.
 
@@ -262,6 +274,11 @@ async def run_landing(
     as ``vision.MarkerDetector``) replaces the one built from ``config``. ``on_update``
     receives a :class:`MissionUpdate` after each tick; its return value is ignored.
     ``takeoff=False`` refuses a drone on the ground (a flying one is still taken over).
+    ``clear_touchdown_emergency``: after a landing that ended with this call's own
+    touchdown motor cut (the emergency toggle), leave emergency once navdata shows the
+    drone on the ground and still (``drone.clear_emergency()``, when the client has one),
+    so the drone is ready for the next flight. Never after an emergency this call did not
+    cause (a crash, a second Ctrl-C, the drone's own cut-out).
 
     Returns a :class:`LandingResult`; ``landed`` is true only when the drone came down on
     the marker. Raises :class:`LinkLostError` when navdata stops (after sending land),
@@ -280,7 +297,25 @@ async def run_landing(
         raise LinkLostError(core.reason)
     if core.outcome is Outcome.TAKEOFF_FAILED:
         raise MissionAborted(core.reason)
-    return core.result(now(), dropped_packets=_dropped(drone))
+    result = core.result(now(), dropped_packets=_dropped(drone))
+    if clear_touchdown_emergency and result.landed and result.touchdown_cut:
+        # Our own touchdown cut, confirmed on the ground: the only emergency we clear.
+        await _clear_touchdown_emergency(drone, adapter)
+    return result
+
+
+async def _clear_touchdown_emergency(drone: LandingDrone, adapter: _Adapter) -> None:
+    """Leave the emergency of our own touchdown cut; a failure is recorded, not raised."""
+    clear = getattr(drone, "clear_emergency", None)  # optional in LandingDrone
+    if clear is None:
+        adapter.event("emergency_left_set", reason="the client has no clear_emergency()")
+        return
+    try:
+        cleared = await clear()
+    except ArdroneError as error:
+        adapter.event("emergency_not_cleared", error=str(error))
+        return
+    adapter.event("emergency_cleared" if cleared else "emergency_not_set")
 
 
 async def _wait_for_state(
