@@ -11,11 +11,11 @@ import pytest
 from ardrone_autoland.config import (
     LandingConfig,
     config_from_dict,
+    detector_kwargs,
     dump_config,
     landing_pad,
     load_config,
     parse_config,
-    vision_kwargs,
 )
 from ardrone_autoland.control import ControllerConfig
 from ardrone_autoland.errors import ConfigError
@@ -50,7 +50,8 @@ def test_defaults_round_trip_through_printed_toml() -> None:
 
 def test_printed_defaults_cover_every_field_of_the_owning_dataclasses() -> None:
     printed = _flatten(tomllib.loads(dump_config()))
-    expected = _leaf_keys(LandingConfig())
+    # The controller's link timeout is not a key of its own: [mission] navdata_timeout_s.
+    expected = _leaf_keys(LandingConfig()) - {"controller.link_timeout_s"}
     # Optional fields left unset are printed as comments, not keys.
     assert printed == expected
     # The sections really are the owners' classes, so new fields appear by themselves.
@@ -63,9 +64,9 @@ def test_printed_defaults_cover_every_field_of_the_owning_dataclasses() -> None:
     assert "vision.method" in printed
 
 
-def test_printed_defaults_carry_the_source_comments() -> None:
+def test_printed_defaults_carry_the_field_documentation() -> None:
     text = dump_config()
-    # A comment written above MissionConfig.video_abort_s in config.py ...
+    # The doc metadata of MissionConfig.video_abort_s in config.py ...
     assert "# Video still silent after this long: abort the landing" in text
     # ... and a trailing comment in control/phases.py.
     assert "# landing heading in the marker frame" in text
@@ -102,7 +103,7 @@ method = "epnp"
     assert config.controller.yaw_pid.ki == ControllerConfig().yaw_pid.ki
     assert config.estimator.kalman.process_noise == (0.2, 0.2, 0.2, 0.4, 0.4, 0.4)
     assert config.estimator.sonar_weight == EstimatorParams().sonar_weight
-    assert vision_kwargs(config)["method"] == "epnp"
+    assert detector_kwargs(config)["method"] == "epnp"
 
 
 @pytest.mark.parametrize(

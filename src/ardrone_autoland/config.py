@@ -1,14 +1,17 @@
 """The landing configuration: one TOML file for every tunable.
 
-The file's tables mirror the frozen dataclasses of the modules that use the values
-(:class:`MissionConfig` here, the controller and Kalman parameters of ``control`` and
-``estimation``, the marker and camera of ``vision``). Nothing is listed twice: the reader
-and the ``--print-config`` writer walk :func:`dataclasses.fields` of those classes, so a
-field added to a module is configurable the moment it exists, and the comments printed
-beside each key come from the comments and attribute docstrings in that module's source.
+The file's tables mirror frozen dataclasses: the mission, marker, camera, recorder and
+detector sections defined here, and the controller and estimator parameters of
+``control`` and ``estimation``. Nothing is listed twice: the reader and the
+``--print-config`` writer walk :func:`dataclasses.fields` of those classes, so a field
+added to one is configurable the moment it exists. The comment printed beside each key is
+the field's ``doc`` metadata (:func:`setting`).
 
-Unknown keys and bad values raise :class:`~ardrone_autoland.errors.ConfigError` naming the
-dotted key (``controller.yaw.kp: expected a number, got 'fast'``).
+Every value is checked when the config is built (:func:`validate_config`, run by
+``LandingConfig`` itself): unknown keys and bad values raise
+:class:`~ardrone_autoland.errors.ConfigError` naming the dotted key
+(``controller.yaw_pid.kp: expected a number, got 'fast'``,
+``mission.tick_hz: must be positive, got 0.0``), before anything connects to a drone.
 """
 
 from __future__ import annotations
@@ -22,14 +25,18 @@ import math
 import tomllib
 import types
 import typing
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from ardrone_autoland.errors import ConfigError
+from ardrone_autoland.control import ControllerConfig
+from ardrone_autoland.errors import CameraFileError, ConfigError
+from ardrone_autoland.estimation import EstimatorParams
 
 if TYPE_CHECKING:
-    from ardrone_autoland.vision.markers import LandingPad
+    from ardrone_autoland.vision.camera import CameraModel
+    from ardrone_autoland.vision.markers import LandingPad, MarkerDetector
 
 # Field-name suffixes whose values are durations, rates, sizes or percentages: negative
 # values are always a typo and would make the mission misbehave silently.
@@ -38,161 +45,218 @@ _NON_NEGATIVE_SUFFIXES = ("_s", "_hz", "_pct", "_px", "size_m")
 _SIGNED_SUFFIXES = ("_m_s", "_rad_s")
 
 
+def setting(default: Any, doc: str) -> Any:
+    """A config field with its documentation (printed by ``--print-config``)."""
+    return field(default=default, metadata={"doc": doc})
+
+
 @dataclass(frozen=True, slots=True)
 class MissionConfig:
     """How the mission runner drives the drone around the pure controller."""
 
-    # The controller runs at this fixed rate, and once more on every new video frame.
-    tick_hz: float = 30.0
-    # Refuse to take off below this battery level (the drone itself cuts at about 10 %).
-    min_battery_pct: float = 20.0
-    # No valid navdata for this long: the link is lost; the drone's own watchdog then
-    # hovers and lands it, since our commands may not be reaching it either.
-    navdata_timeout_s: float = 1.5
-    # No video frame for this long: hover in place and wait for the stream to come back.
-    video_stall_s: float = 1.0
-    # Video still silent after this long: abort the landing and land where we are.
-    video_abort_s: float = 5.0
-    # Delay from image capture to reception that the fastest frame still had (encoding,
-    # Wi-Fi, decoding); the PaVE timestamps give the extra delay of each slower frame.
-    video_latency_s: float = 0.1
-    # Waiting for the drone to report flying after the takeoff command.
-    takeoff_timeout_s: float = 10.0
-    # Waiting for the drone to report landed after the land command.
-    land_timeout_s: float = 10.0
-    # The whole landing (from takeoff) must finish within this time.
-    mission_timeout_s: float = 90.0
-    # Flat trim on the ground before takeoff (the drone must stand on a level floor).
-    flat_trim: bool = True
-    # Approximate marker position relative to the take-off point, metres, in the drone's
-    # heading frame at take-off: (forward, right).
-    target_m: tuple[float, float] = (0.0, 0.0)
+    tick_hz: float = setting(
+        30.0, "The controller runs at this fixed rate, and once more on every new video frame."
+    )
+    min_battery_pct: float = setting(
+        20.0, "Refuse to take off below this battery level (the drone itself cuts at about 10 %)."
+    )
+    navdata_timeout_s: float = setting(
+        1.0,
+        "No valid navdata for this long: the link is lost. The landing stops (land is sent\n"
+        "in case commands still arrive) and the drone's own watchdog hovers and lands it.\n"
+        "The one link timeout: the controller's link watchdog uses this value too.",
+    )
+    video_stall_s: float = setting(
+        1.0, "No video frame for this long: hover in place and wait for the stream to come back."
+    )
+    video_abort_s: float = setting(
+        5.0, "Video still silent after this long: abort the landing and land where we are."
+    )
+    video_latency_s: float = setting(
+        0.1,
+        "Delay from image capture to reception that the fastest frame still had (encoding,\n"
+        "Wi-Fi, decoding); the PaVE timestamps give the extra delay of each slower frame.",
+    )
+    takeoff_timeout_s: float = setting(
+        10.0, "Waiting for the drone to report flying after the takeoff command."
+    )
+    land_timeout_s: float = setting(
+        10.0, "Waiting for the drone to report landed after the land command."
+    )
+    mission_timeout_s: float = setting(
+        90.0, "The whole landing (from takeoff) must finish within this time."
+    )
+    flat_trim: bool = setting(
+        True, "Flat trim on the ground before takeoff (the drone must stand on a level floor)."
+    )
+    target_m: tuple[float, float] = setting(
+        (0.0, 0.0),
+        "Approximate marker position relative to the take-off point, metres, in the drone's\n"
+        "heading frame at take-off: (forward, right).",
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class MarkerConfig:
     """The landing marker."""
 
-    # Only this marker id is landed on; -1 accepts any id of the dictionary.
-    marker_id: int = -1
-    # Side of the black square, metres (the paper's marker: 13 cm).
-    marker_size_m: float = 0.13
-    # OpenCV predefined dictionary name.
-    dictionary: str = "ARUCO_ORIGINAL"
-    # Detections of a lower quality (0..1: partly hidden, blurred) are not fused.
-    min_quality: float = 0.0
-    # A landing pad around the marker (autoland marker --pad): "none", "ring" (small
-    # markers around it: a pose down to about 0.22 m, where the 13 cm marker no longer
-    # fits the image) or "nested" (the ring plus one inside the main marker: down to about
-    # 0.16 m). The pad's main marker is marker_id, which a pad therefore needs.
-    pad: Literal["none", "ring", "nested"] = "none"
-    # With a pad: side of the small markers, metres (vision.LandingPad.default's default).
-    pad_small_size_m: float = 0.02
-    # With a pad: id of the first small marker; the others follow it clockwise.
-    pad_first_small_id: int = 100
-
-    def __post_init__(self) -> None:
-        if self.pad_small_size_m <= 0:
-            raise ValueError(f"pad_small_size_m must be positive, got {self.pad_small_size_m}")
-        if self.pad_first_small_id < 0:
-            raise ValueError(
-                f"pad_first_small_id must not be negative, got {self.pad_first_small_id}"
-            )
+    marker_id: int = setting(
+        -1, "Only this marker id is landed on; -1 accepts any id of the dictionary."
+    )
+    marker_size_m: float = setting(
+        0.13, "Side of the black square, metres (the paper's marker: 13 cm)."
+    )
+    dictionary: str = setting("ARUCO_ORIGINAL", "OpenCV predefined dictionary name.")
+    min_quality: float = setting(
+        0.0, "Detections of a lower quality (0..1: partly hidden, blurred) are not fused."
+    )
+    pad: Literal["none", "ring", "nested"] = setting(
+        "none",
+        'A landing pad around the marker (autoland marker --pad): "none", "ring" (small\n'
+        "markers around it: a pose down to about 0.22 m, where the 13 cm marker no longer\n"
+        'fits the image) or "nested" (the ring plus one inside the main marker: down to about\n'
+        "0.16 m). The pad's main marker is marker_id, which a pad therefore needs.",
+    )
+    pad_small_size_m: float = setting(
+        0.02, "With a pad: side of the small markers, metres (vision.LandingPad.default's default)."
+    )
+    pad_first_small_id: int = setting(
+        100, "With a pad: id of the first small marker; the others follow it clockwise."
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class CameraConfig:
     """The bottom camera's intrinsics."""
 
-    # OpenCV or ROS calibration YAML; empty = the paper's AR.Drone 2.0 bottom camera.
-    file: str = ""
+    file: str = setting(
+        "",
+        "OpenCV or ROS calibration YAML; empty = the paper's AR.Drone 2.0 bottom camera.\n"
+        "Its image size must be the stream's (640x360 for the bottom camera).",
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class RecorderConfig:
     """What the flight recorder writes."""
 
-    # Write video.mp4 beside flight.jsonl.
-    video: bool = True
-    # Draw the detected marker and its pose on the recorded video.
-    draw_detection: bool = True
+    video: bool = setting(
+        True, "Write video.mp4 (fragmented: readable up to a crash) beside flight.jsonl."
+    )
+    draw_detection: bool = setting(
+        True, "Draw the detected marker and its pose on the recorded video."
+    )
 
 
-def _controller_config_type() -> type:
-    from ardrone_autoland.control import ControllerConfig
+@dataclass(frozen=True, slots=True)
+class VisionConfig:
+    """Marker detection and pose options (the keyword arguments of vision.MarkerDetector)."""
 
-    return ControllerConfig
-
-
-def _estimator_params_type() -> type:
-    from ardrone_autoland.estimation import EstimatorParams
-
-    return EstimatorParams
-
-
-# Detector arguments that have their own home in [marker] and [camera], or are not
-# settings (the camera model itself, a landing pad layout).
-_DETECTOR_ARGS_ELSEWHERE = {"self", "camera", "marker_size_m", "dictionary", "marker_id", "pad"}
-_SIMPLE_TYPES = (bool, int, float, str)
-
-
-@functools.cache
-def _vision_config_type() -> type:
-    """A dataclass mirroring the keyword arguments of ``vision.MarkerDetector``.
-
-    The detector takes its tunables as keyword arguments rather than a config value, so
-    the section is derived from its signature: a new detector option shows up here and
-    in ``--print-config`` without touching this file.
-    """
-    from ardrone_autoland.vision import MarkerDetector
-
-    hints = typing.get_type_hints(MarkerDetector.__init__)
-    specs: list[tuple[str, Any, Any]] = []
-    for name, param in inspect.signature(MarkerDetector.__init__).parameters.items():
-        if name in _DETECTOR_ARGS_ELSEWHERE or param.default is inspect.Parameter.empty:
-            continue
-        if not isinstance(param.default, _SIMPLE_TYPES):
-            continue
-        specs.append((name, hints.get(name, type(param.default)), field(default=param.default)))
-    cls = dataclasses.make_dataclass("VisionConfig", specs, frozen=True, slots=True)
-    cls.__module__ = __name__
-    cls.__doc__ = "Marker detection and pose options (vision.MarkerDetector keyword arguments)."
-    return cls
+    method: Literal["ippe_square", "epnp"] = setting(
+        "ippe_square", 'Pose from the four corners: "ippe_square" (planar) or "epnp".'
+    )
+    max_reprojection_error_px: float = setting(
+        1.5, "A pose whose corners reproject worse than this is marked unreliable."
+    )
+    reject_reprojection_error_px: float = setting(
+        5.0, "A pose whose corners reproject worse than this is dropped."
+    )
+    min_size_px: float = setting(
+        20.0, "Markers smaller than this in the image (side, px) are marked unreliable."
+    )
+    corner_refinement_win_px: int = setting(5, "Half-window of OpenCV's corner refinement, pixels.")
+    corner_refinement: Literal["edges", "subpix", "none"] = setting(
+        "edges", 'Corner refinement: "edges" (line fits), "subpix" (OpenCV) or "none".'
+    )
+    corner_noise_px: float = setting(
+        0.1, "Corner noise (1 sigma, px) at corner_noise_cell_px pixels per code cell."
+    )
+    corner_noise_cell_px: float = setting(
+        2.5, "Cell size at which the corner noise is corner_noise_px; it grows as 1/size^3."
+    )
+    pad_accuracy_m: float = setting(
+        0.01, "A pad pose on the small markers alone must be this good (3 sigma) to count."
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class LandingConfig:
-    """Every tunable of a landing, one table per section of the TOML file."""
+    """Every tunable of a landing, one table per section of the TOML file.
+
+    Building one validates it (:func:`validate_config`): a bad value raises ConfigError.
+    """
 
     mission: MissionConfig = field(default_factory=MissionConfig)
     marker: MarkerConfig = field(default_factory=MarkerConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     recorder: RecorderConfig = field(default_factory=RecorderConfig)
-    vision: Any = field(default_factory=lambda: _vision_config_type()())
-    estimator: Any = field(default_factory=lambda: _estimator_params_type()())
-    controller: Any = field(default_factory=lambda: _controller_config_type()())
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+    def __post_init__(self) -> None:
+        validate_config(self)
 
 
-# The sections whose classes live in other modules: typed ``Any`` above so this module
-# imports without them, resolved here when a file is read or printed.
-_SECTION_TYPES: dict[str, typing.Callable[[], type]] = {
-    "vision": _vision_config_type,
-    "estimator": _estimator_params_type,
-    "controller": _controller_config_type,
-}
-
-
-def _field_types(cls: type) -> dict[str, Any]:
-    hints = typing.get_type_hints(cls)
-    if cls is LandingConfig:
-        for name, resolve in _SECTION_TYPES.items():
-            hints[name] = resolve()
-    return hints
-
-
-def vision_kwargs(config: LandingConfig) -> dict[str, Any]:
+def detector_kwargs(config: LandingConfig) -> dict[str, Any]:
     """The ``[vision]`` table as keyword arguments for ``vision.MarkerDetector``."""
-    return {f.name: getattr(config.vision, f.name) for f in dataclasses.fields(config.vision)}
+    return {f.name: getattr(config.vision, f.name) for f in dataclasses.fields(VisionConfig)}
+
+
+# The previous name, still used by the mission.
+vision_kwargs = detector_kwargs
+
+
+def make_detector(config: LandingConfig, camera: CameraModel | None = None) -> MarkerDetector:
+    """The marker detector the config describes: camera (``camera`` or the file, default
+    the paper's), marker id, size, dictionary, landing pad and the ``[vision]`` options.
+
+    Raises ConfigError for a camera file or a pad that cannot be used.
+    """
+    from ardrone_autoland.vision import MarkerDetector
+
+    marker = config.marker
+    return MarkerDetector(
+        camera if camera is not None else load_camera_of(config),
+        marker_size_m=marker.marker_size_m,
+        dictionary=marker.dictionary,
+        marker_id=None if marker.marker_id < 0 else marker.marker_id,
+        pad=landing_pad(config),
+        **detector_kwargs(config),
+    )
+
+
+def load_camera_of(config: LandingConfig) -> CameraModel:
+    """The camera model of ``[camera] file`` (the paper's bottom camera when empty).
+
+    A file that is missing or malformed raises ConfigError on ``camera.file``: call this
+    before connecting, so a bad calibration stops the command before any socket opens.
+    """
+    from ardrone_autoland.vision.camera import CameraModel, load_camera
+
+    if not config.camera.file:
+        return CameraModel.ardrone2_bottom()
+    try:
+        return load_camera(config.camera.file)
+    except CameraFileError as exc:
+        raise ConfigError("camera.file", str(exc)) from exc
+
+
+def camera_stream_mismatch(camera: CameraModel, width_px: int, height_px: int) -> str | None:
+    """Why ``camera``'s calibration does not fit a ``width_px`` x ``height_px`` stream, or
+    None when it does.
+
+    Intrinsics are in pixels of the calibrated image size: a 640x480 calibration on the
+    640x360 bottom stream puts every pose off. The mission calls this on the first decoded
+    frame and refuses to take off on a message (``config error: camera.file: ...``).
+    """
+    if (camera.width_px, camera.height_px) == (int(width_px), int(height_px)):
+        return None
+    return (
+        f"the calibration is for {camera.width_px}x{camera.height_px} images but the video "
+        f"stream is {int(width_px)}x{int(height_px)}: calibrate this camera at the stream's "
+        "size (autoland calibrate --from-drone)"
+    )
 
 
 def landing_pad(config: LandingConfig) -> LandingPad | None:
@@ -237,7 +301,261 @@ def landing_pad(config: LandingConfig) -> LandingPad | None:
     return pad
 
 
+# -------------------------------------------------------------------------- validation
+
+# Positions, heights and distances beyond this are typos (1e300), not landings.
+_MAX_DISTANCE_M = 100.0
+# PCMD roll/pitch/gaz/yaw are fractions of the firmware's limits (control:euler_angle_max,
+# control:control_vz_max, ...): 1 is the most the drone accepts.
+_PCMD_LIMIT = 1.0
+
+# A check returns None when the value is fine, else why it is not.
+_Check = Callable[[Any], str | None]
+
+
+def _positive(value: float) -> str | None:
+    return None if value > 0 else f"must be positive, got {value!r}"
+
+
+def _non_negative(value: float) -> str | None:
+    return None if value >= 0 else f"must not be negative, got {value!r}"
+
+
+def _fraction(value: float) -> str | None:
+    return None if 0.0 <= value <= 1.0 else f"must be between 0 and 1, got {value!r}"
+
+
+def _pcmd(value: float) -> str | None:
+    if 0.0 < value <= _PCMD_LIMIT:
+        return None
+    return (
+        f"must be in (0, {_PCMD_LIMIT:g}] (a fraction of the firmware's limit, "
+        f"control:euler_angle_max for a tilt), got {value!r}"
+    )
+
+
+def _distance(value: float) -> str | None:
+    if abs(value) <= _MAX_DISTANCE_M:
+        return None
+    return f"must be within +-{_MAX_DISTANCE_M:g} m, got {value!r}"
+
+
+def _each(check: _Check) -> _Check:
+    def run(values: tuple[float, ...]) -> str | None:
+        for i, v in enumerate(values):
+            why = check(v)
+            if why is not None:
+                return f"[{i}] {why}"
+        return None
+
+    return run
+
+
+# Rules per leaf name, by the last part of the dotted key (``kp`` matches every PID's),
+# or by the whole dotted key. Names not listed get the sign rule of their unit suffix.
+_RULES_BY_NAME: dict[str, _Check] = {
+    "kp": _non_negative,
+    "ki": _non_negative,
+    "kd": _non_negative,
+    "output_limit": _positive,
+    "integral_limit": _non_negative,
+    "k_velocity": _positive,
+    "k_time": _positive,
+    "max_speed_m_s": _positive,
+    "min_speed_m_s": _non_negative,
+    "settle_speed_m_s": _positive,
+    "hold_kp": _non_negative,
+    "hold_velocity_kp": _non_negative,
+    "hold_max_speed_m_s": _positive,
+    "wind_center_speed_m_s": _positive,
+    "velocity_ff": _non_negative,
+    "velocity_kp": _non_negative,
+    "velocity_ki": _non_negative,
+    "velocity_integral_limit": _non_negative,
+    "max_tilt": _pcmd,
+    "blind_descent_gaz": _pcmd,
+    "min_descent_gaz": _fraction,
+    "max_slots": _positive,
+    "sonar_weight": _fraction,
+    "yaw_offset_gain": _fraction,
+    "max_innovation_m": _positive,
+    "min_quality": _fraction,
+    "pad_accuracy_m": _positive,
+    "corner_refinement_win_px": _positive,
+    "max_reprojection_error_px": _positive,
+    "reject_reprojection_error_px": _positive,
+    "corner_noise_cell_px": _positive,
+    "process_noise": _each(_non_negative),
+    "navdata_noise": _each(_positive),
+    "vision_noise": _each(_positive),
+    "initial_position_var_m2": _non_negative,
+    "initial_velocity_var": _non_negative,
+    "marker_size_m": _positive,
+    "pad_small_size_m": _positive,
+    "pad_first_small_id": _non_negative,
+    "target_m": _each(_distance),
+}
+# Durations and rates that must be more than zero (a zero timeout fires at once, a zero
+# rate never ticks); other durations only must not be negative.
+_POSITIVE_KEYS = (
+    "mission.tick_hz",
+    "mission.navdata_timeout_s",
+    "mission.video_stall_s",
+    "mission.video_abort_s",
+    "mission.takeoff_timeout_s",
+    "mission.mission_timeout_s",
+    "controller.link_timeout_s",
+    "controller.timeout_s",
+    "controller.marker_fresh_s",
+    "controller.marker_lost_s",
+    "controller.search_leg_s",
+    "controller.search_timeout_s",
+    "controller.touchdown_altitude_m",
+    "controller.search_altitude_m",
+    "controller.center_tolerance_m",
+    "controller.recenter_tolerance_m",
+    "controller.align_tolerance_rad",
+    "controller.arrive_radius_m",
+    "controller.slicing.max_slot_s",
+    "controller.slicing.max_halt_s",
+    "estimator.history_s",
+)
+# Heights and distances of the controller: positive ones checked above, all bounded.
+_BOUNDED_SUFFIXES = ("_m",)
+
+
+def validate_config(config: LandingConfig) -> None:
+    """Check every value of ``config``; raise ConfigError naming the first bad key.
+
+    Types were checked by the reader; this checks ranges (signs, fractions, the PCMD
+    limit, finite and sane distances), the dictionary and marker id, and the relations
+    between keys (``min <= max``, one link timeout). ``LandingConfig`` runs it on
+    construction, so a config that exists is a valid one.
+    """
+    for key, value in _leaves(config, ""):
+        why = _leaf_problem(key, value)
+        if why is not None:
+            raise ConfigError(key, why)
+    for key, why in _relations(config):
+        raise ConfigError(key, why)
+
+
+def _leaves(obj: Any, prefix: str) -> Iterator[tuple[str, Any]]:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            yield from _leaves(value, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", value
+
+
+def _leaf_problem(key: str, value: Any) -> str | None:
+    name = key.rsplit(".", 1)[-1]
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"expected a finite number, got {value!r}"
+    if isinstance(value, tuple) and any(
+        isinstance(v, float) and not math.isfinite(v) for v in value
+    ):
+        return f"expected finite numbers, got {list(value)!r}"
+    check = _RULES_BY_NAME.get(name)
+    if check is not None:
+        return check(value)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    if key in _POSITIVE_KEYS:
+        return _positive(value)
+    if name.endswith(_BOUNDED_SUFFIXES):
+        return _distance(value)
+    if not name.endswith(_SIGNED_SUFFIXES) and name.endswith(_NON_NEGATIVE_SUFFIXES):
+        return _non_negative(value)
+    return None
+
+
+def _relations(config: LandingConfig) -> Iterator[tuple[str, str]]:
+    mission, controller, marker = config.mission, config.controller, config.marker
+    slicing = controller.slicing
+    if slicing.min_speed_m_s > slicing.max_speed_m_s:
+        yield (
+            "controller.slicing.min_speed_m_s",
+            f"must not exceed max_speed_m_s ({slicing.max_speed_m_s!r}), "
+            f"got {slicing.min_speed_m_s!r}",
+        )
+    if slicing.min_slot_s > slicing.max_slot_s:
+        yield (
+            "controller.slicing.min_slot_s",
+            f"must not exceed max_slot_s ({slicing.max_slot_s!r}), got {slicing.min_slot_s!r}",
+        )
+    if controller.recenter_tolerance_m < controller.center_tolerance_m:
+        yield (
+            "controller.recenter_tolerance_m",
+            f"must not be below center_tolerance_m ({controller.center_tolerance_m!r}), "
+            f"got {controller.recenter_tolerance_m!r}",
+        )
+    if controller.search_altitude_m <= controller.touchdown_altitude_m:
+        yield (
+            "controller.search_altitude_m",
+            f"must be above touchdown_altitude_m ({controller.touchdown_altitude_m!r}), "
+            f"got {controller.search_altitude_m!r}",
+        )
+    if config.vision.reject_reprojection_error_px < config.vision.max_reprojection_error_px:
+        yield (
+            "vision.reject_reprojection_error_px",
+            "must not be below max_reprojection_error_px "
+            f"({config.vision.max_reprojection_error_px!r}), "
+            f"got {config.vision.reject_reprojection_error_px!r}",
+        )
+    if mission.video_abort_s < mission.video_stall_s:
+        yield (
+            "mission.video_abort_s",
+            f"must not be below video_stall_s ({mission.video_stall_s!r}), "
+            f"got {mission.video_abort_s!r}",
+        )
+    if controller.link_timeout_s != mission.navdata_timeout_s:
+        # Two timeouts for one silence: the shorter acted while the docs named the other.
+        yield (
+            "controller.link_timeout_s",
+            f"the link timeout is [mission] navdata_timeout_s ({mission.navdata_timeout_s!r});"
+            f" set that instead (got {controller.link_timeout_s!r})",
+        )
+    yield from _marker_problems(marker)
+
+
+def _marker_problems(marker: MarkerConfig) -> Iterator[tuple[str, str]]:
+    known = _dictionary_size(marker.dictionary)
+    if known is None:
+        yield (
+            "marker.dictionary",
+            f"unknown ArUco dictionary {marker.dictionary!r}; known: {', '.join(_dictionaries())}",
+        )
+        return
+    if not -1 <= marker.marker_id < known:
+        yield (
+            "marker.marker_id",
+            f"{marker.dictionary} has ids 0..{known - 1} (or -1 for any), got {marker.marker_id}",
+        )
+
+
+@functools.cache
+def _dictionary_size(name: str) -> int | None:
+    """Markers in an OpenCV predefined dictionary, or None for an unknown name."""
+    from ardrone_autoland.vision.markers import aruco_dictionary
+
+    try:
+        return int(aruco_dictionary(name).bytesList.shape[0])
+    except ValueError:
+        return None
+
+
+def _dictionaries() -> list[str]:
+    import cv2
+
+    return sorted(n[5:] for n in dir(cv2.aruco) if n.startswith("DICT_") and n == n.upper())
+
+
 # ---------------------------------------------------------------------------- reading
+
+# Keys that are not settings of their own: another key sets them.
+_DERIVED = {"controller.link_timeout_s": "mission.navdata_timeout_s"}
 
 
 def load_config(path: str | Path) -> LandingConfig:
@@ -245,6 +563,8 @@ def load_config(path: str | Path) -> LandingConfig:
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(str(p), "not a text file (a TOML config is UTF-8 text)") from None
     except OSError as exc:
         raise ConfigError(str(p), f"cannot read the config file: {exc.strerror}") from exc
     return parse_config(text, source=str(p))
@@ -260,21 +580,44 @@ def parse_config(text: str, *, source: str = "<config>") -> LandingConfig:
 
 
 def config_from_dict(data: dict[str, Any], base: LandingConfig | None = None) -> LandingConfig:
-    """Build a :class:`LandingConfig` from nested dicts, over ``base`` (default: defaults)."""
+    """Build a :class:`LandingConfig` from nested dicts, over ``base`` (default: defaults).
+
+    ``controller.link_timeout_s`` follows ``mission.navdata_timeout_s`` (the one link
+    timeout); it may appear only with the same value (a flight log's header has both).
+    """
+    data = _with_derived(data)
     result: LandingConfig = _build(LandingConfig, data, "", base)
     return result
+
+
+def _with_derived(data: Any) -> Any:
+    if not isinstance(data, dict):
+        return data
+    out = dict(data)
+    for derived, source in _DERIVED.items():
+        d_section, d_name = derived.split(".")
+        s_section, s_name = source.split(".")
+        d_table = out.get(d_section)
+        s_table = out.get(s_section)
+        given = d_table.get(d_name) if isinstance(d_table, dict) else None
+        wanted = s_table.get(s_name) if isinstance(s_table, dict) else None
+        if given is not None and given != wanted:
+            raise ConfigError(derived, f"is set by {source}; set that instead (got {given!r})")
+        if wanted is not None:
+            out[d_section] = {**(d_table if isinstance(d_table, dict) else {}), d_name: wanted}
+    return out
 
 
 def _build(cls: type, data: Any, prefix: str, base: Any | None) -> Any:
     if not isinstance(data, dict):
         raise ConfigError(prefix.rstrip(".") or "<root>", "expected a table")
-    hints = _field_types(cls)
+    hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
         if key not in fields:
             raise ConfigError(f"{prefix}{key}", f"unknown key; known keys: {', '.join(fields)}")
     if base is None:
-        base = cls()
+        base = cls() if cls is not LandingConfig else LandingConfig()
     changes: dict[str, Any] = {}
     for name, value in data.items():
         key = f"{prefix}{name}"
@@ -333,7 +676,6 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(key, f"expected an integer, got {value!r}")
-        _check_sign(key, value)
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
@@ -341,7 +683,6 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
         number = float(value)
         if not math.isfinite(number):
             raise ConfigError(key, f"expected a finite number, got {value!r}")
-        _check_sign(key, number)
         return number
     if tp is str:
         if not isinstance(value, str):
@@ -363,14 +704,6 @@ def _convert(tp: Any, value: Any, key: str) -> Any:
     raise ConfigError(key, f"values of type {_type_name(tp)} cannot be set from a config file")
 
 
-def _check_sign(key: str, number: float) -> None:
-    name = key.rsplit(".", 1)[-1]
-    if name.endswith(_SIGNED_SUFFIXES):
-        return
-    if number < 0 and name.endswith(_NON_NEGATIVE_SUFFIXES):
-        raise ConfigError(key, f"must not be negative, got {number!r}")
-
-
 # ---------------------------------------------------------------------------- writing
 
 
@@ -388,11 +721,12 @@ def dump_config(config: LandingConfig | None = None) -> str:
 
 def _dump_table(obj: Any, prefix: str, lines: list[str]) -> None:
     cls: type = type(obj)
-    hints = _field_types(cls)
-    docs = _field_docs(cls)
+    hints = typing.get_type_hints(cls)
     scalars = []
     tables = []
     for f in dataclasses.fields(cls):
+        if f"{prefix}{f.name}" in _DERIVED:
+            continue
         value = getattr(obj, f.name)
         if dataclasses.is_dataclass(value) and not isinstance(value, type):
             tables.append((f.name, value))
@@ -405,11 +739,7 @@ def _dump_table(obj: Any, prefix: str, lines: list[str]) -> None:
             lines.append(f"# {class_doc}")
         lines.append(f"[{prefix.rstrip('.')}]")
     for name, value in scalars:
-        doc = docs.get(name, "")
-        if not doc:
-            fld = _field(cls, name)
-            doc = str(fld.metadata.get("doc", "")) if fld is not None else ""
-        for doc_line in doc.splitlines():
+        for doc_line in field_doc(cls, name).splitlines():
             lines.append(f"# {doc_line}".rstrip())
         if value is None:
             lines.append(f"# {name} =  (not set; type {_type_name(hints[name])})")
@@ -417,10 +747,6 @@ def _dump_table(obj: Any, prefix: str, lines: list[str]) -> None:
             lines.append(f"{name} = {_toml_value(value)}")
     for name, value in tables:
         _dump_table(value, f"{prefix}{name}.", lines)
-
-
-def _field(cls: type, name: str) -> dataclasses.Field[Any] | None:
-    return next((f for f in dataclasses.fields(cls) if f.name == name), None)
 
 
 def _toml_value(value: Any) -> str:
@@ -451,19 +777,36 @@ def _class_summary(cls: type) -> str:
     return doc.split("\n\n", 1)[0].replace("\n", " ")
 
 
+# ------------------------------------------------------------------- field documentation
+
+
+def field_doc(cls: type, name: str) -> str:
+    """The documentation of field ``name`` of dataclass ``cls`` ("" when it has none).
+
+    The field's ``doc`` (or ``help``) metadata, as :func:`setting` and the Scenario's
+    knobs write it. Classes of other modules that do not carry metadata yet (the
+    controller, estimator and simulator parameter sets) are documented by comments and
+    attribute docstrings in their source; those are read once per class as a fallback,
+    and go away when those classes carry metadata too.
+    """
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            text = f.metadata.get("doc") or f.metadata.get("help")
+            if text:
+                return str(text)
+    return _source_docs(cls).get(name, "")
+
+
 @functools.cache
-def _field_docs(cls: type) -> dict[str, str]:
+def _source_docs(cls: type) -> dict[str, str]:
     """Comments above or beside each field, and attribute docstrings, from the source."""
     try:
         source_lines, _ = inspect.getsourcelines(cls)
-    except (OSError, TypeError):
-        return {}
-    source = inspect.cleandoc("\n".join(line.rstrip("\n") for line in source_lines))
-    lines = source.splitlines()
-    try:
+        source = inspect.cleandoc("\n".join(line.rstrip("\n") for line in source_lines))
         tree = ast.parse(source)
-    except SyntaxError:
+    except (OSError, TypeError, SyntaxError):
         return {}
+    lines = source.splitlines()
     class_node = next((n for n in tree.body if isinstance(n, ast.ClassDef)), None)
     if class_node is None:
         return {}
@@ -473,28 +816,22 @@ def _field_docs(cls: type) -> dict[str, str]:
         if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
             continue
         parts: list[str] = []
-        # Comment lines directly above the field.
-        above: list[str] = []
         j = node.lineno - 2
+        above: list[str] = []
         while j >= 0 and lines[j].strip().startswith("#"):
             above.insert(0, lines[j].strip().lstrip("#").strip())
             j -= 1
         parts.extend(above)
-        # A trailing comment on the field's line.
         line = lines[node.lineno - 1]
-        if "#" in line and node.end_col_offset is not None:
-            tail = line[node.end_col_offset :]
-            if "#" in tail:
-                parts.append(tail.split("#", 1)[1].strip())
-        # An attribute docstring right after the field.
-        if i + 1 < len(body):
-            nxt = body[i + 1]
-            if (
-                isinstance(nxt, ast.Expr)
-                and isinstance(nxt.value, ast.Constant)
-                and isinstance(nxt.value.value, str)
-            ):
-                parts.append(inspect.cleandoc(nxt.value.value))
+        if node.end_col_offset is not None and "#" in line[node.end_col_offset :]:
+            parts.append(line[node.end_col_offset :].split("#", 1)[1].strip())
+        nxt = body[i + 1] if i + 1 < len(body) else None
+        if (
+            isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
+            parts.append(inspect.cleandoc(nxt.value.value))
         if parts:
             docs[node.target.id] = "\n".join(parts)
     return docs

@@ -29,6 +29,7 @@ from ardrone_autoland.config import (
     LandingConfig,
     config_from_dict,
     dump_config,
+    load_camera_of,
     load_config,
 )
 from ardrone_autoland.config import landing_pad as pad_from_config
@@ -190,6 +191,7 @@ def command(
             config = _sim_video_latency(config, config_path, scenario)
         else:
             pad_from_config(config)  # a pad without its main marker id: say so before flying
+        load_camera_of(config)  # a bad calibration file stops here, before any socket
     except ConfigError as exc:
         click.echo(f"config error: {exc}", err=True)
         sys.exit(EXIT_CONFIG)

@@ -186,7 +186,7 @@ def _load_opencv(p: Path) -> CameraModel:
         if dist_node.empty():
             dist = np.zeros(5)
         else:
-            d = dist_node.mat()
+            d = _node_mat(dist_node, p, "distortion_coefficients")
             if d is None or d.size not in (4, 5, 8, 12, 14):
                 raise CameraFileError(
                     str(p), "distortion_coefficients", "expected 4, 5, 8, 12 or 14 values"
@@ -203,11 +203,23 @@ def _fs_matrix(fs: cv2.FileStorage, p: Path, name: str, shape: tuple[int, int]) 
     node = fs.getNode(name)
     if node.empty():
         raise CameraFileError(str(p), name, "missing")
-    m = node.mat()
+    m = _node_mat(node, p, name)
     if m is None or m.shape != shape:
         got = "not a matrix" if m is None else f"shape {m.shape}"
         raise CameraFileError(str(p), name, f"expected a {shape[0]}x{shape[1]} matrix, got {got}")
     return np.asarray(m, dtype=np.float64)
+
+
+def _node_mat(node: cv2.FileNode, p: Path, name: str) -> np.ndarray | None:
+    # A matrix whose data count does not match rows x cols, or a plain list where a
+    # matrix belongs, fails an OpenCV assertion inside mat(): say which field it was.
+    try:
+        m = node.mat()
+    except cv2.error:
+        raise CameraFileError(
+            str(p), name, "not a well-formed !!opencv-matrix (rows, cols, dt, data)"
+        ) from None
+    return None if m is None else np.asarray(m)
 
 
 def _fs_int(fs: cv2.FileStorage, p: Path, name: str) -> int:
