@@ -86,17 +86,23 @@ def test_recorder_writes_log_video_and_summary(tmp_path: Path) -> None:
     assert (frames[0].width, frames[0].height) == (640, 360)
 
 
-def test_a_cut_last_line_is_skipped_but_a_broken_middle_line_is_an_error(tmp_path: Path) -> None:
+def test_a_cut_last_line_and_a_broken_middle_line_are_skipped_with_a_warning(
+    tmp_path: Path,
+) -> None:
     directory = tmp_path / "f"
     with FlightRecorder(directory, video=False) as rec:
         rec.record("tick", 1.0, a=1)
+        rec.record("tick", 1.5, a=2)
     log = directory / "flight.jsonl"
     log.write_text(log.read_text() + '{"kind": "tick", "t_s": 2.0, "a"', encoding="utf-8")
     flight = read_flight(directory)
-    assert flight.truncated and len(flight.records) == 1
+    assert flight.truncated and len(flight.records) == 2
+    assert not flight.warnings  # a cut last line is what a crash leaves: no warning
     log.write_text(log.read_text().replace('"a":1', '"a":'), encoding="utf-8")
-    with pytest.raises(ValueError, match="not a JSON line"):
-        read_flight(directory)
+    flight = read_flight(directory)
+    # The damaged middle line is skipped and named; the intact ones are kept.
+    assert [r["a"] for r in flight.records] == [2]
+    assert len(flight.warnings) == 1 and "flight.jsonl:2: not a JSON line" in flight.warnings[0]
 
 
 def test_not_a_flight_folder(tmp_path: Path) -> None:

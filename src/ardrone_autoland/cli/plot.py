@@ -56,6 +56,8 @@ def command(directory: Path, output: Path, dpi: int) -> None:
         flight = read_flight(directory)
     except (OSError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
+    for warning in flight.warnings:
+        click.echo(f"warning: {warning}", err=True)
     series = flight_series(flight.records, flight.header)
     if not series["tick_t"]:
         raise click.ClickException(f"{directory}: the flight has no controller ticks to plot")

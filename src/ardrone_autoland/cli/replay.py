@@ -48,6 +48,8 @@ def command(
         flight = read_flight(directory)
     except (OSError, ValueError) as exc:
         raise click.ClickException(str(exc)) from exc
+    for warning in flight.warnings:
+        click.echo(f"warning: {warning}", err=True)
     try:
         config = load_config(config_path) if config_path is not None else None
         report = replay_flight(flight, config, tolerance=tolerance)
@@ -71,6 +73,8 @@ def _print_report(
     )
     if truncated:
         click.echo("note: the log's last line was cut short (the flight ended abruptly)")
+    if report.skipped_records:
+        click.echo(f"note: {report.skipped_records} damaged records could not be replayed")
     same = report.ticks - len(report.differences)
     click.echo(f"commands identical in {same} of {report.ticks} ticks")
     axes = "  ".join(f"{k} {v:.3g}" for k, v in report.max_abs_diff.items())
