@@ -433,7 +433,7 @@ def validate_config(config: LandingConfig) -> None:
     construction, so a config that exists is a valid one.
     """
     for key, value in _leaves(config, ""):
-        why = _leaf_problem(key, value)
+        why = value_problem(key, value)
         if why is not None:
             raise ConfigError(key, why)
     for key, why in _relations(config):
@@ -449,7 +449,9 @@ def _leaves(obj: Any, prefix: str) -> Iterator[tuple[str, Any]]:
             yield f"{prefix}{f.name}", value
 
 
-def _leaf_problem(key: str, value: Any) -> str | None:
+def value_problem(key: str, value: Any) -> str | None:
+    """Why ``value`` is not a valid value for the dotted ``key``, or None (range rules by
+    name and unit suffix; the simulator's options are checked by the same rules)."""
     name = key.rsplit(".", 1)[-1]
     if isinstance(value, float) and not math.isfinite(value):
         return f"expected a finite number, got {value!r}"

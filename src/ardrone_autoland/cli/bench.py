@@ -28,6 +28,12 @@ import numpy as np
 
 from ardrone_autoland import clock
 from ardrone_autoland.cli._logging import configure_logging
+from ardrone_autoland.cli.options import (
+    NON_NEGATIVE,
+    POSITIVE,
+    check_output_path,
+    scenario_options,
+)
 from ardrone_autoland.control import STRATEGIES, ControllerConfig
 from ardrone_autoland.control.pilot import PilotConfig
 from ardrone_autoland.sim.harness import (
@@ -37,7 +43,6 @@ from ardrone_autoland.sim.harness import (
     trial_position_error,
     trial_scenario,
 )
-from ardrone_autoland.sim.options import scenario_options
 from ardrone_autoland.sim.scenario import Scenario
 
 DEFAULT_VIDEO_LATENCY_S = 0.1
@@ -214,10 +219,10 @@ def format_table(report: dict[str, Any]) -> str:
 
 @click.command()
 @click.option("--trials", type=click.IntRange(1), default=20, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
 @click.option(
     "--workers",
-    type=click.IntRange(1),
+    type=click.IntRange(1, 64),
     default=1,
     show_default=True,
     help="processes (the machine's cores are shared: keep it small)",
@@ -232,36 +237,36 @@ def format_table(report: dict[str, Any]) -> str:
 )
 @click.option(
     "--command-latency-ms",
-    type=float,
+    type=NON_NEGATIVE,
     default=None,
     help="command latency of the flight model [default: the scenario's, 100 ms]",
 )
 @click.option(
     "--video-latency-ms",
-    type=float,
+    type=NON_NEGATIVE,
     default=None,
     help="video latency (capture to delivery) before the ground station's processing"
     " [default: 100 ms, or --video-latency-s]",
 )
 @click.option(
     "--wind-mps",
-    type=float,
+    type=NON_NEGATIVE,
     default=0.0,
     show_default=True,
     help="constant wind speed, random direction per trial",
 )
-@click.option("--gust-mps", type=float, default=None, help="gust std per axis (m/s)")
-@click.option("--max-offset-m", type=float, default=1.0, show_default=True)
-@click.option("--min-height-m", type=float, default=1.0, show_default=True)
-@click.option("--max-height-m", type=float, default=1.5, show_default=True)
+@click.option("--gust-mps", type=NON_NEGATIVE, default=None, help="gust std per axis (m/s)")
+@click.option("--max-offset-m", type=NON_NEGATIVE, default=1.0, show_default=True)
+@click.option("--min-height-m", type=POSITIVE, default=1.0, show_default=True)
+@click.option("--max-height-m", type=POSITIVE, default=1.5, show_default=True)
 @click.option(
     "--marker-error-m",
-    type=float,
+    type=NON_NEGATIVE,
     default=0.3,
     show_default=True,
     help="error of the approximate marker position given to the controller",
 )
-@click.option("--max-time-s", type=float, default=60.0, show_default=True)
+@click.option("--max-time-s", type=POSITIVE, default=60.0, show_default=True)
 @click.option("--progress/--no-progress", default=True, show_default=True)
 @scenario_options
 def command(
@@ -284,6 +289,8 @@ def command(
 ) -> None:
     """Monte Carlo landings in virtual time: success rate, final error, landing time."""
     configure_logging(level=logging.WARNING)
+    if json_path is not None:
+        check_output_path(json_path, "--json")  # before the trials, not after them
     dyn = scenario.dynamics
     if command_latency_ms is not None:
         dyn = replace(dyn, command_latency_s=command_latency_ms / 1000.0)
@@ -294,8 +301,10 @@ def command(
     else:  # the Scenario's 0 means "no extra delay"; a real 2.0 link has about 100 ms
         video_latency_s = scenario.video_latency_s or DEFAULT_VIDEO_LATENCY_S
     base = replace(scenario, dynamics=dyn, video_latency_s=video_latency_s)
-    if not 0.0 < min_height_m <= max_height_m:
-        raise click.BadParameter("need 0 < --min-height-m <= --max-height-m")
+    if not min_height_m <= max_height_m:
+        raise click.BadParameter(
+            f"must not exceed --max-height-m ({max_height_m:g})", param_hint="--min-height-m"
+        )
     spec = BenchSpec(
         base=base,
         controller=controller,

@@ -15,7 +15,8 @@ import structlog
 from numpy.typing import NDArray
 
 from ardrone_autoland.cli._logging import configure_logging
-from ardrone_autoland.errors import ArdroneError, CalibrationError
+from ardrone_autoland.cli.options import PORT, POSITIVE, check_output_path
+from ardrone_autoland.errors import ArdroneError, CalibrationError, CameraFileError
 from ardrone_autoland.vision.calibration import (
     ViewSelector,
     calibrate_chessboard,
@@ -24,6 +25,9 @@ from ardrone_autoland.vision.calibration import (
 from ardrone_autoland.vision.camera import save_camera
 
 log = structlog.get_logger(__name__)
+
+# Pixels per chessboard square below which no corner can be found.
+_MIN_SQUARE_PX = 4
 
 
 def _board(text: str) -> tuple[int, int]:
@@ -101,7 +105,11 @@ async def _from_drone(
     "--board", "board_text", default="9x6", show_default=True, help="Inner corners COLSxROWS."
 )
 @click.option(
-    "--square-m", type=float, default=0.025, show_default=True, help="Side of one square in metres."
+    "--square-m",
+    type=POSITIVE,
+    default=0.025,
+    show_default=True,
+    help="Side of one square in metres.",
 )
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path))
 @click.option(
@@ -114,7 +122,7 @@ async def _from_drone(
 )
 @click.option(
     "--window",
-    type=int,
+    type=click.IntRange(1, 100),
     default=5,
     show_default=True,
     help="cornerSubPix half-window in px (OpenCV's sample uses 11).",
@@ -122,16 +130,20 @@ async def _from_drone(
 @click.option("--fix-aspect-ratio", is_flag=True, help="Keep fx/fy fixed (OpenCV sample's -a).")
 @click.option("--from-drone", is_flag=True, help="Grab views from the drone's video stream.")
 @click.option("--host", default="192.168.1.1", show_default=True)
-@click.option("--at-port", type=int, default=5556, show_default=True)
-@click.option("--navdata-port", type=int, default=5554, show_default=True)
-@click.option("--video-port", type=int, default=5555, show_default=True)
+@click.option("--at-port", type=PORT, default=5556, show_default=True)
+@click.option("--navdata-port", type=PORT, default=5554, show_default=True)
+@click.option("--video-port", type=PORT, default=5555, show_default=True)
 @click.option(
     "--camera", type=click.Choice(["bottom", "front"]), default="bottom", show_default=True
 )
 @click.option(
-    "--views", type=int, default=15, show_default=True, help="With --from-drone: views to collect."
+    "--views",
+    type=click.IntRange(3),
+    default=15,
+    show_default=True,
+    help="With --from-drone: views to collect.",
 )
-@click.option("--timeout-s", type=float, default=180.0, show_default=True)
+@click.option("--timeout-s", type=POSITIVE, default=180.0, show_default=True)
 @click.option("--camera-name", default="ardrone_bottom", show_default=True)
 def command(
     images: tuple[Path, ...],
@@ -154,13 +166,16 @@ def command(
     """Calibrate a camera from chessboard IMAGES (or --from-drone) and write its file."""
     configure_logging()
     board = _board(board_text)
-    if square_m <= 0:
-        raise click.BadParameter("must be positive", param_hint="--square-m")
+    # Before the work: a finished calibration must not be lost to a bad output path.
+    check_output_path(output)
     named: list[tuple[str, NDArray[np.uint8]]] = []
     for path in images:
         img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
         if img is None:
             raise click.BadParameter(f"{path}: not an image OpenCV can read")
+        small = _too_small(img.shape, board)
+        if small:
+            raise click.BadParameter(f"{path}: {small}", param_hint="IMAGES")
         named.append((path.name, np.asarray(img, dtype=np.uint8)))
     if from_drone:
         try:
@@ -188,12 +203,32 @@ def command(
     except CalibrationError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(1)
+    except cv2.error as exc:  # an input OpenCV refuses that the checks above let through
+        click.echo(f"error: OpenCV could not calibrate from these images: {exc.err}", err=True)
+        sys.exit(1)
     click.echo(format_report(result))
-    save_camera(
-        result.camera,
-        output,
-        file_format=file_format,
-        avg_reprojection_error_px=result.rms_px,
-        camera_name=camera_name,
-    )
+    try:
+        save_camera(
+            result.camera,
+            output,
+            file_format=file_format,
+            avg_reprojection_error_px=result.rms_px,
+            camera_name=camera_name,
+        )
+    except (OSError, CameraFileError) as exc:  # the disk filled up, the folder went away
+        click.echo(f"error: cannot write {output}: {exc}", err=True)
+        sys.exit(1)
     click.echo(f"wrote {output} ({file_format})")
+
+
+def _too_small(shape: tuple[int, ...], board: tuple[int, int]) -> str | None:
+    # A COLSxROWS board has (COLS+1)x(ROWS+1) squares; below a few pixels per square no
+    # corner can be found, and OpenCV's thresholding asserts on tiny images.
+    height, width = shape[:2]
+    need = (_MIN_SQUARE_PX * (min(board) + 1), _MIN_SQUARE_PX * (max(board) + 1))
+    if min(width, height) < need[0] or max(width, height) < need[1]:
+        return (
+            f"{width}x{height} px is too small for a {board[0]}x{board[1]} board "
+            f"(at least {need[1]}x{need[0]} px)"
+        )
+    return None

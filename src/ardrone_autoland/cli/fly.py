@@ -2,7 +2,9 @@
 
 Exit status: 0 landed on the marker; 1 landed (or aborted) elsewhere, or refused to take
 off; 2 bad options or config; 3 navdata lost (the drone's watchdog lands it);
-4 emergency motor cut (second Ctrl-C); 130 stopped by Ctrl-C (landed).
+4 emergency motor cut (second Ctrl-C); 130 stopped by Ctrl-C, 143 by SIGTERM (landed, or
+never took off: the message says which). summary.json's ``exit_code`` is always the
+status the process exits with, a third signal included.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import click
 import structlog
 
 from ardrone_autoland.cli._logging import configure_logging
+from ardrone_autoland.cli.options import PORT
 from ardrone_autoland.config import (
     LandingConfig,
     config_from_dict,
@@ -57,7 +60,7 @@ EXIT_NOT_ON_MARKER = 1
 EXIT_CONFIG = 2
 EXIT_LINK_LOST = 3
 EXIT_EMERGENCY = 4
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = 130  # 128 + SIGINT; a SIGTERM exits 128 + 15
 
 # Closing the client normally takes milliseconds (plus the land burst when airborne).
 DRONE_CLOSE_TIMEOUT_S = 5.0
@@ -77,7 +80,7 @@ _SHARED_WITH_SCENARIO = {
 
 
 def _scenario_options(func: F) -> F:
-    from ardrone_autoland.sim.options import scenario_options
+    from ardrone_autoland.cli.options import scenario_options
 
     decorated = scenario_options(func)
     # click keeps the options of a not-yet-built command on the function; the getattr
@@ -106,9 +109,9 @@ def _parse_target(
 @click.command("fly")
 @click.option("--host", default="192.168.1.1", show_default=True, help="the drone's address")
 @click.option("--sim", is_flag=True, help="fly the built-in fake drone on 127.0.0.1")
-@click.option("--at-port", type=int, default=5556, show_default=True, help="drone's AT port")
-@click.option("--navdata-port", type=int, default=5554, show_default=True)
-@click.option("--video-port", type=int, default=5555, show_default=True)
+@click.option("--at-port", type=PORT, default=5556, show_default=True, help="drone's AT port")
+@click.option("--navdata-port", type=PORT, default=5554, show_default=True)
+@click.option("--video-port", type=PORT, default=5555, show_default=True)
 @click.option(
     "--config",
     "config_path",
@@ -212,6 +215,11 @@ def command(
         from ardrone_autoland.recorder import default_flight_dir
 
         recording = record_dir or default_flight_dir(Path("flights"))
+        try:  # before anything connects: a flight must not start unrecordable
+            recording.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            click.echo(f"error: cannot create the recording folder {recording}: {exc}", err=True)
+            sys.exit(EXIT_CONFIG)
     try:
         code = _run(
             host=host,
@@ -224,6 +232,9 @@ def command(
     except (KeyboardInterrupt, asyncio.CancelledError):
         click.echo("interrupted before take-off")
         code = EXIT_INTERRUPTED
+    # The outcome is decided and in summary.json: a late signal must not change the status.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
     sys.exit(code)
 
 
@@ -340,35 +351,74 @@ def _sim_video_latency(
     return config_from_dict({"mission": {"video_latency_s": latency}}, base=config)
 
 
+def _signal_word(signum: int) -> str:
+    return "Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name
+
+
 class _Interrupts:
-    """Ctrl-C once: land now. Ctrl-C again: emergency motor cut."""
+    """Ctrl-C (or SIGTERM) once: land now. Again: emergency motor cut. A third: leave.
+
+    Only while the drone is airborne (or told to take off); before that a signal just
+    stops the command, and nothing is sent that could make it fly or cut motors.
+    """
 
     def __init__(self, main_task: asyncio.Task[Any] | None) -> None:
         self.count = 0
         self.main_task = main_task
         self.landing_task: asyncio.Task[Any] | None = None
         self.drone: Drone | None = None
+        self.signum = int(signal.SIGINT)  # the first signal: names it, sets the exit status
+        self.airborne = False  # airborne when a signal came: it was a landing, not a stop
+        self.emergency_sent = False
+        self.exit_code: int | None = None  # decided, and written to summary.json
+        self.on_forced_exit: Callable[[int], None] | None = None
 
-    def __call__(self) -> None:
+    @property
+    def word(self) -> str:
+        return _signal_word(self.signum)
+
+    @property
+    def interrupted_code(self) -> int:
+        return 128 + self.signum
+
+    def __call__(self, signum: int = signal.SIGINT) -> None:
         self.count += 1
-        if self.landing_task is None or self.landing_task.done():
-            # Connecting, or the landing is over and we are shutting down: just stop.
-            # A third signal leaves at once, whatever is stuck.
-            if self.count >= 3:
-                os._exit(EXIT_INTERRUPTED)
-            click.echo("\nstopping", err=True)
-            if self.main_task is not None:
-                self.main_task.cancel()
+        if self.count == 1:
+            self.signum = int(signum)
+        word = _signal_word(signum)
+        if self.count >= 3:
+            self._leave_now(word)
+            return
+        landing = self.landing_task is not None and not self.landing_task.done()
+        airborne = self.drone is not None and self.drone.airborne
+        self.airborne = self.airborne or airborne
+        if not (landing and airborne):
+            # Connecting, on the ground, or the landing is over and we are shutting down.
+            click.echo(f"\n{word}: stopping", err=True)
+            task = self.landing_task if landing else self.main_task
+            if task is not None:
+                task.cancel()
             return
         if self.count == 1:
-            click.echo("\nCtrl-C: landing now (Ctrl-C again cuts the motors)", err=True)
-            log.warning("interrupted", action="land")
+            click.echo(f"\n{word}: landing now ({word} again cuts the motors)", err=True)
+            log.warning("interrupted", action="land", signal=word)
             self._command("land")
-        else:
-            click.echo("\nCtrl-C again: EMERGENCY motor cut", err=True)
-            log.warning("interrupted", action="emergency")
+        elif not self.emergency_sent:
+            click.echo(f"\n{word} again: EMERGENCY motor cut", err=True)
+            log.warning("interrupted", action="emergency", signal=word)
             self._command("emergency")
-        self.landing_task.cancel()
+            self.emergency_sent = True
+        if self.landing_task is not None:
+            self.landing_task.cancel()
+
+    def _leave_now(self, word: str) -> None:
+        code = self.exit_code if self.exit_code is not None else self.interrupted_code
+        if self.exit_code is None and self.on_forced_exit is not None:
+            # summary.json must say the status the process really ends with.
+            with contextlib.suppress(Exception):
+                self.on_forced_exit(code)
+        click.echo(f"\n{word} a third time: leaving now (exit {code})", err=True)
+        os._exit(code)
 
     def _command(self, name: Literal["land", "emergency"]) -> None:
         if self.drone is not None:
@@ -396,8 +446,8 @@ async def _fly(
     loop = asyncio.get_running_loop()
     interrupts = _Interrupts(asyncio.current_task())
     with contextlib.suppress(NotImplementedError):  # not on Windows' default loop
-        loop.add_signal_handler(signal.SIGINT, interrupts)
-        loop.add_signal_handler(signal.SIGTERM, interrupts)
+        loop.add_signal_handler(signal.SIGINT, interrupts, signal.SIGINT)
+        loop.add_signal_handler(signal.SIGTERM, interrupts, signal.SIGTERM)
 
     async with contextlib.AsyncExitStack() as stack:
         fake = None
@@ -439,46 +489,83 @@ async def _fly(
         try:
             drone = await client.__aenter__()
             stack.push_async_exit(_bounded_exit(client, DRONE_CLOSE_TIMEOUT_S))
+        except asyncio.CancelledError:
+            if interrupts.count == 0:
+                raise
+            # A signal while connecting: nothing was sent that flies.
+            current = asyncio.current_task()
+            if current is not None:
+                current.uncancel()
+            stopped = interrupts.interrupted_code
+            _echo_result(f"interrupted before take-off ({interrupts.word}): the drone did not fly")
+            if recorder is not None:
+                recorder.write_summary(
+                    {
+                        "outcome": "interrupted",
+                        "reason": f"{interrupts.word} while connecting",
+                        "signal": interrupts.word,
+                        "exit_code": stopped,
+                    }
+                )
+            interrupts.exit_code = stopped
+            return stopped
         except (ArdroneError, OSError) as exc:
             _echo_result(
                 f"error: cannot reach the drone at {host}: {exc}. Is this computer on the "
                 "drone's Wi-Fi (ardrone2_...), and does the drone answer ping?"
             )
             if recorder is not None:
-                recorder.write_summary({"outcome": "no_connection", "reason": str(exc)})
+                recorder.write_summary(
+                    {"outcome": "no_connection", "reason": str(exc), "exit_code": EXIT_LINK_LOST}
+                )
+            interrupts.exit_code = EXIT_LINK_LOST
             return EXIT_LINK_LOST
         interrupts.drone = drone
         status: _StatusLine | _StatusLog = _StatusLine() if status_line else _StatusLog()
         task = asyncio.create_task(run_landing(drone, config, recorder=recorder, on_update=status))
         interrupts.landing_task = task
-        code: int
         summary: dict[str, Any] = {"host": host, "sim": sim_scenario is not None}
+        if recorder is not None:
+            interrupts.on_forced_exit = lambda forced: recorder.write_summary(
+                {
+                    **summary,
+                    "outcome": "interrupted",
+                    "reason": f"{interrupts.word} three times: left at once",
+                    "signal": interrupts.word,
+                    "exit_code": forced,
+                }
+            )
+        code: int
         try:
             result = await task
         except asyncio.CancelledError:
             status.clear()
-            if interrupts.count >= 2:
-                _echo_result("emergency: motors cut by a second Ctrl-C")
-                summary.update(outcome="emergency", reason="second Ctrl-C")
-                code = EXIT_EMERGENCY
-            else:
+            word = interrupts.word
+            summary["signal"] = word
+            landed = False
+            if not interrupts.airborne and not drone.airborne:
+                _echo_result(f"interrupted before take-off ({word}): the drone did not fly")
+                summary.update(outcome="interrupted", reason=f"{word} before take-off")
+                code = interrupts.interrupted_code
+            elif not interrupts.emergency_sent:
                 landed = await _land_interruptible(drone, interrupts, config, land_and_wait)
-                if interrupts.count >= 2:
-                    _echo_result("emergency: motors cut by a second Ctrl-C")
-                    summary.update(outcome="emergency", reason="second Ctrl-C")
-                    code = EXIT_EMERGENCY
-                else:
-                    what = "landed" if landed else "land sent; landing not confirmed"
-                    _echo_result(f"interrupted: {what} (Ctrl-C)")
-                    summary.update(outcome="interrupted", reason="Ctrl-C", landed=landed)
-                    code = EXIT_INTERRUPTED
+            if interrupts.emergency_sent:
+                _echo_result(f"emergency: motors cut by a second {word}")
+                summary.update(outcome="emergency", reason=f"second {word}")
+                code = EXIT_EMERGENCY
+            elif interrupts.airborne or drone.airborne:
+                what = "landed" if landed else "land sent; landing not confirmed"
+                _echo_result(f"interrupted: {what} ({word})")
+                summary.update(outcome="interrupted", reason=word, landed=landed)
+                code = interrupts.interrupted_code
         except LinkLostError as exc:
             status.clear()
+            why = _link_lost_reason(exc)
             _echo_result(
-                f"link lost: {exc}. The drone's own watchdog hovers and then lands it "
-                "when it stops hearing commands; go and check on it."
+                f"link lost: {why}. The drone's own watchdog hovers and then lands it when it "
+                "stops hearing commands; go and check on it."
             )
-            summary.update(outcome="link_lost", reason=str(exc))
+            summary.update(outcome="link_lost", reason=why)
             code = EXIT_LINK_LOST
         except ArdroneError as exc:
             status.clear()
@@ -533,7 +620,14 @@ async def _fly(
                 click.echo(f"recording: {record_dir}", err=True)
             except OSError as exc:  # a full disk must not hide how the flight ended
                 log.warning("summary_not_written", error=str(exc))
+        interrupts.exit_code = code
         return code
+
+
+def _link_lost_reason(exc: LinkLostError) -> str:
+    """The mission's words for the link loss, without what the message adds itself."""
+    text = str(exc).removeprefix("link lost: ")
+    return text.split("; the drone's watchdog", 1)[0]
 
 
 def _bounded_exit(client: Drone, timeout_s: float) -> AsyncExit:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import click
 
+from ardrone_autoland.cli.options import NON_NEGATIVE
 from ardrone_autoland.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -28,8 +29,10 @@ if TYPE_CHECKING:
     type=click.Path(exists=True, dir_okay=False, path_type=Path),
     help="replay with this landing TOML instead of the recorded config",
 )
-@click.option("--tolerance", type=float, default=1e-9, show_default=True, help="per axis")
-@click.option("--show", type=int, default=10, show_default=True, help="differences to list")
+@click.option("--tolerance", type=NON_NEGATIVE, default=1e-9, show_default=True, help="per axis")
+@click.option(
+    "--show", type=click.IntRange(0), default=10, show_default=True, help="differences to list"
+)
 @click.option("--json", "as_json", is_flag=True, help="print the report as JSON")
 @click.option("--strict", is_flag=True, help="exit 1 when any command differs")
 def command(

@@ -9,15 +9,17 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import logging
 import signal
+import sys
 
 import click
 
 from ardrone_autoland.cli._logging import configure_logging
+from ardrone_autoland.cli.options import BIND_PORT, NON_NEGATIVE, scenario_options
 from ardrone_autoland.protocol.at import AT_PORT, NAVDATA_PORT, VIDEO_PORT
 from ardrone_autoland.sim.fake_drone import CONTROL_PORT, FakeDrone
-from ardrone_autoland.sim.options import scenario_options
 from ardrone_autoland.sim.scenario import Scenario
 
 
@@ -58,12 +60,24 @@ async def serve(
 
 @click.command("sim")
 @click.option("--host", default="127.0.0.1", show_default=True, help="address to bind")
-@click.option("--at-port", default=AT_PORT, show_default=True, help="AT commands (UDP)")
-@click.option("--navdata-port", default=NAVDATA_PORT, show_default=True, help="navdata (UDP)")
-@click.option("--video-port", default=VIDEO_PORT, show_default=True, help="video (TCP)")
-@click.option("--control-port", default=CONTROL_PORT, show_default=True, help="config file (TCP)")
 @click.option(
-    "--duration-s", type=float, default=None, help="stop after this long (default: Ctrl-C)"
+    "--at-port", type=BIND_PORT, default=AT_PORT, show_default=True, help="AT commands (UDP)"
+)
+@click.option(
+    "--navdata-port", type=BIND_PORT, default=NAVDATA_PORT, show_default=True, help="navdata (UDP)"
+)
+@click.option(
+    "--video-port", type=BIND_PORT, default=VIDEO_PORT, show_default=True, help="video (TCP)"
+)
+@click.option(
+    "--control-port",
+    type=BIND_PORT,
+    default=CONTROL_PORT,
+    show_default=True,
+    help="config file (TCP)",
+)
+@click.option(
+    "--duration-s", type=NON_NEGATIVE, default=None, help="stop after this long (default: Ctrl-C)"
 )
 @click.option("--verbose", "-v", is_flag=True, help="debug logging")
 @scenario_options
@@ -79,15 +93,20 @@ def command(
 ) -> None:
     """Run a fake AR.Drone 2.0 (AT 5556, navdata 5554, video 5555) until Ctrl-C."""
     configure_logging(level=logging.DEBUG if verbose else logging.INFO)
-    with contextlib.suppress(KeyboardInterrupt, asyncio.CancelledError):
-        asyncio.run(
-            serve(
-                scenario,
-                host=host,
-                at_port=at_port,
-                navdata_port=navdata_port,
-                video_port=video_port,
-                control_port=control_port,
-                duration_s=duration_s,
+    try:
+        with contextlib.suppress(KeyboardInterrupt, asyncio.CancelledError):
+            asyncio.run(
+                serve(
+                    scenario,
+                    host=host,
+                    at_port=at_port,
+                    navdata_port=navdata_port,
+                    video_port=video_port,
+                    control_port=control_port,
+                    duration_s=duration_s,
+                )
             )
-        )
+    except OSError as exc:  # a port in use (a second `autoland sim`), an unknown host
+        hint = " (is another `autoland sim` running?)" if exc.errno == errno.EADDRINUSE else ""
+        click.echo(f"error: cannot serve on {host}: {exc.strerror or exc}{hint}", err=True)
+        sys.exit(1)

@@ -3,7 +3,7 @@
 One frozen value describes a run completely (start, marker, physics, sensors, protocol
 rates, faults, seed), so the fake drone server, the socket-free harness and every CLI
 (`autoland sim`, `autoland fly --sim`, `autoland bench`) simulate the same thing from the
-same options. :func:`ardrone_autoland.sim.options.scenario_options` turns the fields into
+same options. :func:`ardrone_autoland.cli.options.scenario_options` turns the fields into
 click options, so a knob added here shows up in every command without touching them.
 
 All randomness comes from ``seed`` through :meth:`Scenario.rng` (one independent
