@@ -85,6 +85,7 @@ class FlightRecorder:
                 **(header or {}),
             }
         )
+        self._file.flush()  # a flight killed while connecting still has its header
         if self.video:
             self._video = VideoWriter(self.directory / VIDEO_FILE, self.fps, self.draw_detection)
         log.info("recording", directory=str(self.directory))
