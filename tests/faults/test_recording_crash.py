@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -18,6 +17,7 @@ from pathlib import Path
 import av
 import pytest
 from click.testing import CliRunner
+from fly_process import start_fly
 
 from ardrone_autoland.cli import main
 from ardrone_autoland.recorder import read_flight
@@ -133,19 +133,7 @@ def test_wrong_typed_records_and_header_are_skipped_or_refused_cleanly(tmp_path:
 async def test_sigkill_of_autoland_fly_keeps_a_replayable_recording(tmp_path: Path) -> None:
     """The real thing: `autoland fly --sim` killed mid-flight."""
     record = tmp_path / "flight"
-    proc = await asyncio.create_subprocess_exec(
-        sys.executable,
-        "-m",
-        "ardrone_autoland",
-        "fly",
-        "--sim",
-        "--record",
-        str(record),
-        "--log-json",
-        stdout=asyncio.subprocess.PIPE,
-        stderr=asyncio.subprocess.PIPE,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
+    proc = await start_fly(record, "--sim")
     assert proc.stderr is not None
     try:
         async with asyncio.timeout(60):

@@ -12,19 +12,16 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import signal
-import sys
 from pathlib import Path
 
 import pytest
+from fly_process import HOST, start_fly_at
 
 from ardrone_autoland.cli.fly import _link_lost_reason
 from ardrone_autoland.errors import LinkLostError
 from ardrone_autoland.sim.fake_drone import FakeDrone
 from ardrone_autoland.sim.scenario import Scenario
-
-HOST = "127.0.0.1"
 
 
 def test_the_link_lost_sentence_is_said_once() -> None:
@@ -34,33 +31,6 @@ def test_the_link_lost_sentence_is_said_once() -> None:
     assert _link_lost_reason(mission_words) == "no navdata for 1.0 s"
     assert _link_lost_reason(LinkLostError("the navdata stream ended")) == (
         "the navdata stream ended"
-    )
-
-
-async def _fly(
-    ports: tuple[int, int, int], record: Path, *extra: str
-) -> asyncio.subprocess.Process:
-    at, nav, video = ports
-    return await asyncio.create_subprocess_exec(
-        sys.executable,
-        "-m",
-        "ardrone_autoland",
-        "fly",
-        "--host",
-        HOST,
-        "--at-port",
-        str(at),
-        "--navdata-port",
-        str(nav),
-        "--video-port",
-        str(video),
-        "--record",
-        str(record),
-        "--log-json",
-        *extra,
-        stdout=asyncio.subprocess.PIPE,
-        stderr=asyncio.subprocess.PIPE,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
 
 
@@ -110,7 +80,7 @@ def _logged(record: Path, needle: str) -> bool:
 async def test_sigterm_in_flight_lands_and_says_sigterm(tmp_path: Path) -> None:
     record = tmp_path / "flight"
     async with FakeDrone(HOST, scenario=Scenario(seed=4)) as fake:
-        proc = await _fly(_ports(fake), record)
+        proc = await start_fly_at(_ports(fake), record)
         await _until(lambda: _airborne(fake), 30.0, "take-off")
         proc.send_signal(signal.SIGTERM)
         code, out = await _finish(proc)
@@ -135,7 +105,7 @@ async def test_a_signal_before_take_off_says_the_drone_did_not_fly(
     # AT commands arrive 0.5 s late: between the preflight and the take-off there is
     # flat trim and the camera switch (a config round trip), time to send the signal.
     async with FakeDrone(HOST, scenario=Scenario(seed=5, at_latency_s=0.5)) as fake:
-        proc = await _fly(_ports(fake), record)
+        proc = await start_fly_at(_ports(fake), record)
         await _until(lambda: _logged(record, '"event":"preflight"'), 30.0, "the preflight")
         proc.send_signal(signum)
         status, out = await _finish(proc)
@@ -159,7 +129,7 @@ async def test_a_signal_while_connecting_exits_with_its_own_status(tmp_path: Pat
     try:
         udp = silent.get_extra_info("sockname")[1]
         tcp = mute.sockets[0].getsockname()[1]
-        proc = await _fly((udp, udp, tcp), record)
+        proc = await start_fly_at((udp, udp, tcp), record)
         await _until(lambda: _logged(record, '"kind":"header"'), 30.0, "the recording")
         await asyncio.sleep(0.3)
         assert proc.returncode is None  # still connecting
@@ -177,7 +147,7 @@ async def test_a_signal_while_connecting_exits_with_its_own_status(tmp_path: Pat
 async def test_three_signals_the_exit_status_is_the_summary_s(tmp_path: Path) -> None:
     record = tmp_path / "flight"
     async with FakeDrone(HOST, scenario=Scenario(seed=6)) as fake:
-        proc = await _fly(_ports(fake), record)
+        proc = await start_fly_at(_ports(fake), record)
         await _until(lambda: _airborne(fake), 30.0, "take-off")
         for _ in range(3):
             proc.send_signal(signal.SIGINT)
@@ -194,7 +164,7 @@ async def test_three_signals_the_exit_status_is_the_summary_s(tmp_path: Path) ->
 async def test_link_loss_says_link_lost_once_and_exits_3(tmp_path: Path) -> None:
     record = tmp_path / "flight"
     async with FakeDrone(HOST, scenario=Scenario(seed=7)) as fake:
-        proc = await _fly(_ports(fake), record)
+        proc = await start_fly_at(_ports(fake), record)
         await _until(lambda: _airborne(fake), 30.0, "take-off")
     # The fake drone is gone (its sockets closed): no navdata, no video.
     status, out = await _finish(proc)
