@@ -110,6 +110,7 @@ def test_a_damaged_summary_is_a_warning_and_the_flight_is_used(tmp_path: Path, n
 
 
 def test_wrong_typed_records_and_header_are_skipped_or_refused_cleanly(tmp_path: Path) -> None:
+    """replay and plot skip what they cannot read; a bad header is a one-line refusal."""
     directory = tmp_path / "flight"
     _crash(directory)
     log = directory / "flight.jsonl"
@@ -121,6 +122,14 @@ def test_wrong_typed_records_and_header_are_skipped_or_refused_cleanly(tmp_path:
     assert result.exit_code == 0, result.output
     assert "flight.jsonl:6: not a record" in result.output
     assert "1 damaged records" in result.output
+    plotted = CliRunner().invoke(main, ["plot", str(directory), "-o", str(tmp_path / "p.png")])
+    assert plotted.exit_code == 0, plotted.output
+    assert "Traceback" not in plotted.output
+    lines[7] = '{"kind": "tick", "t_s": 0.2, "estimate": {"position_m": "here"}}'
+    log.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    plotted = CliRunner().invoke(main, ["plot", str(directory), "-o", str(tmp_path / "p.png")])
+    assert plotted.exit_code == 0, plotted.output
+    assert "warning: 2 damaged records were left out" in plotted.output  # start and tick
     lines[0] = lines[0].replace('"version":1', '"version":"one"')
     log.write_text("\n".join(lines) + "\n", encoding="utf-8")
     result = CliRunner().invoke(main, ["replay", str(directory)])

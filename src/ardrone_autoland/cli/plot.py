@@ -59,6 +59,8 @@ def command(directory: Path, output: Path, dpi: int) -> None:
     for warning in flight.warnings:
         click.echo(f"warning: {warning}", err=True)
     series = flight_series(flight.records, flight.header)
+    if series["skipped"]:
+        click.echo(f"warning: {series['skipped']} damaged records were left out", err=True)
     if not series["tick_t"]:
         raise click.ClickException(f"{directory}: the flight has no controller ticks to plot")
     figure = plot_landing(series, title=str(directory))
@@ -68,9 +70,11 @@ def command(directory: Path, output: Path, dpi: int) -> None:
 
 def flight_series(records: Sequence[dict[str, Any]], header: dict[str, Any]) -> dict[str, Any]:
     """The time series of a flight log, times relative to the pilot's start."""
-    start = next((r["t_s"] for r in records if r.get("kind") == "start"), None)
+    times = [(r.get("kind"), r.get("t_s")) for r in records]
+    numbers = [(k, float(t)) for k, t in times if isinstance(t, int | float)]
+    start = next((t for k, t in numbers if k == "start"), None)
     if start is None:
-        start = next((r["t_s"] for r in records if r.get("t_s") is not None), 0.0)
+        start = numbers[0][1] if numbers else 0.0
     s: dict[str, Any] = {
         k: []
         for k in (
@@ -94,42 +98,55 @@ def flight_series(records: Sequence[dict[str, Any]], header: dict[str, Any]) -> 
         )
     }
     last_t = 0.0
+    s["skipped"] = 0
     for r in records:
-        t = r.get("t_s")
-        if t is None:
+        try:
+            row = _series_row(r, start)
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError):
+            s["skipped"] += 1  # a damaged record (wrong types): plot the rest
             continue
-        t = float(t) - start
+        if row is None:
+            continue
+        t, values = row
         last_t = max(last_t, t)
-        kind = r.get("kind")
-        if kind == "tick" and r.get("estimate"):
-            pos = r["estimate"]["position_m"]
-            cmd = r.get("command") or {}
-            s["tick_t"].append(t)
-            s["est_x"].append(pos[0])
-            s["est_y"].append(pos[1])
-            s["est_z"].append(pos[2])
-            moving = not (cmd.get("hover") or cmd.get("land") or cmd.get("emergency"))
-            for axis in ("roll", "pitch", "gaz", "yaw"):
-                value = cmd.get(axis) if moving else 0.0
-                s[f"cmd_{axis}"].append(math.nan if value is None else value)
-        elif kind == "detection" and r.get("observation"):
-            pos = r["observation"]["camera_position_m"]
-            s["vis_t"].append(float(r["capture_s"]) - start)
-            s["vis_x"].append(pos[0])
-            s["vis_y"].append(pos[1])
-            s["vis_z"].append(pos[2])
-        elif kind == "navdata":
-            reading = r["reading"]
-            s["nav_t"].append(t)
-            s["nav_alt"].append(reading["altitude_m"])
-            s["nav_vx"].append(reading["vx_m_s"])
-            s["nav_vy"].append(reading["vy_m_s"])
-        elif kind == "phase":
-            s["phases"].append((t, str(r["phase"])))
+        for key, value in values.items():
+            s[key].append(value)
     s["end_t"] = last_t
     marker = (header.get("config") or {}).get("marker") or {}
-    s["marker_size_m"] = float(marker.get("marker_size_m", 0.13))
+    size = marker.get("marker_size_m") if isinstance(marker, dict) else None
+    s["marker_size_m"] = float(size) if isinstance(size, int | float) and size > 0 else 0.13
     return s
+
+
+def _series_row(r: dict[str, Any], start: float) -> tuple[float, dict[str, Any]] | None:
+    """One record's points, all or nothing (a series must not get half a record)."""
+    if r.get("t_s") is None:
+        return None
+    t = float(r["t_s"]) - start
+    kind = r.get("kind")
+    if kind == "tick" and r.get("estimate"):
+        x, y, z = (float(v) for v in r["estimate"]["position_m"])
+        cmd = r.get("command") or {}
+        moving = not (cmd.get("hover") or cmd.get("land") or cmd.get("emergency"))
+        values: dict[str, Any] = {"tick_t": t, "est_x": x, "est_y": y, "est_z": z}
+        for axis in ("roll", "pitch", "gaz", "yaw"):
+            value = cmd.get(axis) if moving else 0.0
+            values[f"cmd_{axis}"] = math.nan if value is None else float(value)
+        return t, values
+    if kind == "detection" and r.get("observation"):
+        x, y, z = (float(v) for v in r["observation"]["camera_position_m"])
+        return t, {"vis_t": float(r["capture_s"]) - start, "vis_x": x, "vis_y": y, "vis_z": z}
+    if kind == "navdata":
+        reading = r["reading"]
+        return t, {
+            "nav_t": t,
+            "nav_alt": float(reading["altitude_m"]),
+            "nav_vx": float(reading["vx_m_s"]),
+            "nav_vy": float(reading["vy_m_s"]),
+        }
+    if kind == "phase":
+        return t, {"phases": (t, str(r["phase"]))}
+    return t, {}
 
 
 def plot_landing(s: dict[str, Any], *, title: str = "") -> Figure:
