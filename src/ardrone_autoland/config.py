@@ -817,23 +817,23 @@ def _source_docs(cls: type) -> dict[str, str]:
     for i, node in enumerate(body):
         if not (isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name)):
             continue
-        parts: list[str] = []
-        j = node.lineno - 2
-        above: list[str] = []
-        while j >= 0 and lines[j].strip().startswith("#"):
-            above.insert(0, lines[j].strip().lstrip("#").strip())
-            j -= 1
-        parts.extend(above)
-        line = lines[node.lineno - 1]
-        if node.end_col_offset is not None and "#" in line[node.end_col_offset :]:
-            parts.append(line[node.end_col_offset :].split("#", 1)[1].strip())
         nxt = body[i + 1] if i + 1 < len(body) else None
         if (
             isinstance(nxt, ast.Expr)
             and isinstance(nxt.value, ast.Constant)
             and isinstance(nxt.value.value, str)
         ):
-            parts.append(inspect.cleandoc(nxt.value.value))
+            # An attribute docstring is the field's own; comments above it head a group.
+            docs[node.target.id] = inspect.cleandoc(nxt.value.value)
+            continue
+        parts: list[str] = []
+        j = node.lineno - 2
+        while j >= 0 and lines[j].strip().startswith("#"):
+            parts.insert(0, lines[j].strip().lstrip("#").strip())
+            j -= 1
+        line = lines[node.lineno - 1]
+        if node.end_col_offset is not None and "#" in line[node.end_col_offset :]:
+            parts.append(line[node.end_col_offset :].split("#", 1)[1].strip())
         if parts:
             docs[node.target.id] = "\n".join(parts)
     return docs
