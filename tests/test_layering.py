@@ -68,7 +68,6 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
         "structlog",
         "ardrone_autoland.clock",
         "ardrone_autoland.vision",
-        "ardrone_autoland.detection",
         "ardrone_autoland.recorder",
     ),
     # The simulator is the drone: a fake built on the client's own code would share its
@@ -83,7 +82,6 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
         "ardrone_autoland.groundstation",
         "ardrone_autoland.bench",
         "ardrone_autoland.wire",
-        "ardrone_autoland.detection",
     ),
     # The virtual-time adapter flies the core, not the asyncio client.
     "bench": (

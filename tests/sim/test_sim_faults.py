@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from ardrone_autoland.cli.options import scenario_options
 from ardrone_autoland.errors import NavdataError
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import Time, parse_navdata
@@ -21,7 +22,6 @@ from ardrone_autoland.protocol.pave import PaveFramer
 from ardrone_autoland.sim import dynamics, sensors
 from ardrone_autoland.sim.dynamics import DynamicsParams, SimState
 from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state, markers_of
-from ardrone_autoland.sim.options import scenario_options
 from ardrone_autoland.sim.render import NO_EFFECTS
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorParams, SensorState

@@ -170,7 +170,7 @@ class _Detection:
 def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialResult:
     """Fly one landing of ``scenario`` in virtual time with the ground-station core."""
     config = config or TrialConfig()
-    from ardrone_autoland.detection import make_detector
+    from ardrone_autoland.config import make_detector
     from ardrone_autoland.sim.video_out import RendererCache, VideoPipeline
     from ardrone_autoland.video import H264Decoder
 

@@ -27,10 +27,15 @@ from click.core import ParameterSource
 
 from ardrone_autoland.bench.runner import BenchSpec, one_thread, run_bench
 from ardrone_autoland.cli._logging import configure_logging
+from ardrone_autoland.cli.options import (
+    NON_NEGATIVE,
+    POSITIVE,
+    check_output_path,
+    scenario_options,
+)
 from ardrone_autoland.config import load_config
 from ardrone_autoland.control import STRATEGIES
 from ardrone_autoland.errors import ConfigError
-from ardrone_autoland.sim.options import scenario_options
 from ardrone_autoland.sim.scenario import Scenario
 
 DEFAULT_VIDEO_LATENCY_S = 0.1
@@ -79,10 +84,10 @@ def format_table(report: dict[str, Any]) -> str:
 
 @click.command()
 @click.option("--trials", type=click.IntRange(1), default=20, show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True)
 @click.option(
     "--workers",
-    type=click.IntRange(1),
+    type=click.IntRange(1, 64),
     default=1,
     show_default=True,
     help="processes (the machine's cores are shared: keep it small)",
@@ -97,36 +102,36 @@ def format_table(report: dict[str, Any]) -> str:
 )
 @click.option(
     "--command-latency-ms",
-    type=float,
+    type=NON_NEGATIVE,
     default=None,
     help="command latency of the flight model [default: the scenario's, 100 ms]",
 )
 @click.option(
     "--video-latency-ms",
-    type=float,
+    type=NON_NEGATIVE,
     default=None,
     help="video latency (capture to delivery) before the ground station's processing"
     " [default: 100 ms, or --video-latency-s]",
 )
 @click.option(
     "--wind-mps",
-    type=float,
+    type=NON_NEGATIVE,
     default=0.0,
     show_default=True,
     help="constant wind speed, random direction per trial",
 )
-@click.option("--gust-mps", type=float, default=None, help="gust std per axis (m/s)")
-@click.option("--max-offset-m", type=float, default=1.0, show_default=True)
-@click.option("--min-height-m", type=float, default=1.0, show_default=True)
-@click.option("--max-height-m", type=float, default=1.5, show_default=True)
+@click.option("--gust-mps", type=NON_NEGATIVE, default=None, help="gust std per axis (m/s)")
+@click.option("--max-offset-m", type=NON_NEGATIVE, default=1.0, show_default=True)
+@click.option("--min-height-m", type=POSITIVE, default=1.0, show_default=True)
+@click.option("--max-height-m", type=POSITIVE, default=1.5, show_default=True)
 @click.option(
     "--marker-error-m",
-    type=float,
+    type=NON_NEGATIVE,
     default=0.3,
     show_default=True,
     help="error of the approximate marker position given to the controller",
 )
-@click.option("--max-time-s", type=float, default=60.0, show_default=True)
+@click.option("--max-time-s", type=POSITIVE, default=60.0, show_default=True)
 @click.option(
     "--config",
     "config_path",
@@ -137,7 +142,7 @@ def format_table(report: dict[str, Any]) -> str:
 )
 @click.option(
     "--processing-latency-ms",
-    type=click.FloatRange(min=0.0),
+    type=NON_NEGATIVE,
     default=30.0,
     show_default=True,
     help="decode + detection time on the ground station, in virtual time",
@@ -168,6 +173,8 @@ def command(
 ) -> None:
     """Monte Carlo landings in virtual time: success rate, final error, landing time."""
     configure_logging(level=logging.WARNING)
+    if json_path is not None:
+        check_output_path(json_path, "--json")  # before the trials, not after them
     dyn = scenario.dynamics
     if command_latency_ms is not None:
         dyn = replace(dyn, command_latency_s=command_latency_ms / 1000.0)
@@ -180,8 +187,10 @@ def command(
     else:  # the fake drone's default is no extra delay; a real 2.0 link has about 100 ms
         video_latency_s = DEFAULT_VIDEO_LATENCY_S
     base = replace(scenario, dynamics=dyn, video_latency_s=video_latency_s)
-    if not 0.0 < min_height_m <= max_height_m:
-        raise click.BadParameter("need 0 < --min-height-m <= --max-height-m")
+    if not min_height_m <= max_height_m:
+        raise click.BadParameter(
+            f"must not exceed --max-height-m ({max_height_m:g})", param_hint="--min-height-m"
+        )
     landing: dict[str, Any] = {}
     if config_path is not None:
         try:

@@ -29,7 +29,7 @@ from collections.abc import Callable, Sequence
 from enum import Enum
 from typing import TYPE_CHECKING
 
-from ardrone_autoland.config import LandingConfig
+from ardrone_autoland.config import LandingConfig, calibration_size_mismatch
 from ardrone_autoland.control import AbortReason, Command, Phase
 from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.control.pilot import PilotConfig, PilotState
@@ -165,18 +165,6 @@ def _controller_record(pilot: PilotState) -> dict[str, object]:
         "last_seen_s": c.last_seen_s,
         "slicing": c.slicing,
     }
-
-
-def calibration_fits(calibration_px: tuple[int, int], frame_px: tuple[int, int]) -> bool:
-    """Whether a calibration of ``calibration_px`` describes frames of ``frame_px``: the
-    same size, the same size padded to whole 16-px macroblocks (the 2.0's 640x368), or a
-    scaled copy with the same aspect ratio (the detector rescales the intrinsics)."""
-    (cw, ch), (fw, fh) = calibration_px, frame_px
-    if (cw, ch) == (fw, fh):
-        return True
-    if fw == cw and ch < fh < ch + 16 and fh % 16 == 0:
-        return True
-    return cw > 0 and ch > 0 and abs(fw / cw - fh / ch) <= 0.01 * fw / cw
 
 
 class GroundStation:
@@ -453,12 +441,10 @@ class GroundStation:
             return None
         if not self._size_checked and self.camera_size_px is not None:
             self._size_checked = True
-            size = (frame.width_px, frame.height_px)
-            if not calibration_fits(self.camera_size_px, size):
-                problem = (
-                    f"the camera calibration is for {self.camera_size_px[0]}x"
-                    f"{self.camera_size_px[1]} px but the stream is {size[0]}x{size[1]} px"
-                )
+            problem = calibration_size_mismatch(
+                self.camera_size_px, frame.width_px, frame.height_px
+            )
+            if problem is not None:
                 self._no_usable_video(problem, now_s)
                 return None
         capture_s = self.capture_time_s(frame.received_s, frame.timestamp_ms)

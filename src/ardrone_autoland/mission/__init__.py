@@ -4,7 +4,7 @@ ground-station core (:mod:`ardrone_autoland.groundstation`), and what it needs o
 The names of the old single ``mission`` module are re-exported here.
 """
 
-from ardrone_autoland.detection import make_detector
+from ardrone_autoland.config import make_detector
 from ardrone_autoland.groundstation import (
     Controller,
     LandingResult,

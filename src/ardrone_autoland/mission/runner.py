@@ -22,8 +22,7 @@ from typing import TYPE_CHECKING, Any
 import structlog
 
 from ardrone_autoland import clock
-from ardrone_autoland.config import LandingConfig
-from ardrone_autoland.detection import make_detector
+from ardrone_autoland.config import LandingConfig, make_detector
 from ardrone_autoland.errors import (
     ArdroneError,
     LinkLostError,

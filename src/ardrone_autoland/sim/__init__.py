@@ -4,8 +4,11 @@
 * :class:`FakeDrone` (``sim.fake_drone``): the server on the real ports (or ephemeral
   ones), with ground truth for tests; ``autoland sim`` runs it standalone.
 * ``sim.dynamics``, ``sim.sensors``, ``sim.render``, ``sim.encoder``: the pure flight and
-  sensor models, the camera renderer and the H.264/PaVE source; ``sim.harness`` flies
-  them in virtual time without sockets.
+  sensor models, the camera renderer and the H.264/PaVE source; ``ardrone_autoland.bench``
+  flies the ground station against them in virtual time without sockets.
+* ``sim.faults``: the wire faults, one implementation for the fake drone and the bench.
+
+The click options of a Scenario are CLI code: ``ardrone_autoland.cli.options``.
 
 Names are imported lazily so that ``import ardrone_autoland.sim.dynamics`` does not pull
 in OpenCV, PyAV and asyncio servers.
@@ -16,13 +19,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["FakeDrone", "Scenario", "Truth", "scenario_options"]
+__all__ = ["FakeDrone", "Scenario", "Truth"]
 
 _LAZY = {
     "FakeDrone": "ardrone_autoland.sim.fake_drone",
     "Truth": "ardrone_autoland.sim.fake_drone",
     "Scenario": "ardrone_autoland.sim.scenario",
-    "scenario_options": "ardrone_autoland.sim.options",
 }
 
 
