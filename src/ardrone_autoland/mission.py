@@ -640,6 +640,10 @@ def _controller_of(pilot: PilotState | None) -> dict[str, object] | None:
         "marker_ever_seen": c.marker_ever_seen,
         "last_seen_s": c.last_seen_s,
         "slicing": c.slicing,
+        # Why DESCEND waits (the gate, the committed blind descent): for the live view.
+        "gusty": c.gusty,
+        "gate_since_s": c.gate_since_s,
+        "committed_s": c.committed_s,
     }
 
 

@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, str] = {
     "marker": "ardrone_autoland.cli.marker",
     "replay": "ardrone_autoland.cli.replay",
     "plot": "ardrone_autoland.cli.plot",
+    "view": "ardrone_autoland.cli.view",
 }
 
 

@@ -38,9 +38,10 @@ if TYPE_CHECKING:
     # Types only: the client, the mission and the simulator are imported when flying, so
     # `--help` and `--print-config` stay quick.
     from ardrone_autoland.drone import Drone
-    from ardrone_autoland.mission import LandingDrone, MissionUpdate
+    from ardrone_autoland.mission import LandingDrone, MissionUpdate, RecorderLike
     from ardrone_autoland.sim.fake_drone import FakeDrone
     from ardrone_autoland.sim.scenario import Scenario
+    from ardrone_autoland.view import ViewOptions
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -150,6 +151,10 @@ def _parse_target(
 @click.option("--no-record", is_flag=True, help="do not record the flight")
 @click.option("--log-json", is_flag=True, help="structlog JSON lines instead of a status line")
 @click.option("--print-config", is_flag=True, help="print the configuration as TOML and exit")
+@click.option("--view", "view", is_flag=True, help="serve the live view page (docs/view.md)")
+@click.option("--view-port", type=click.IntRange(0, 65535), help="view port [default: 8765]")
+@click.option("--view-host", help="address the view binds [default: 127.0.0.1]")
+@click.option("--view-control", is_flag=True, help="the view's Land now / Emergency buttons")
 @_scenario_options
 def command(
     host: str,
@@ -170,6 +175,10 @@ def command(
     no_record: bool,
     log_json: bool,
     print_config: bool,
+    view: bool,
+    view_port: int | None,
+    view_host: str | None,
+    view_control: bool,
     scenario: Scenario,
 ) -> None:
     """Take off, find the marker and land on it (Ctrl-C lands, twice cuts the motors)."""
@@ -202,6 +211,7 @@ def command(
     if print_config:
         click.echo(dump_config(config), nl=False)
         return
+    view_options = _view_options(view, view_port, view_host, view_control)
     status_line = sys.stderr.isatty() and not log_json
     # On a terminal the status line replaces the info logs; warnings still show.
     configure_logging(json_lines=not status_line, level=30 if status_line else 20)
@@ -218,6 +228,7 @@ def command(
             config=config,
             record_dir=recording,
             status_line=status_line,
+            view=view_options,
         )
     except (KeyboardInterrupt, asyncio.CancelledError):
         click.echo("interrupted before take-off")
@@ -233,6 +244,7 @@ def _run(
     config: LandingConfig,
     record_dir: Path | None,
     status_line: bool,
+    view: ViewOptions | None = None,
 ) -> int:
     return asyncio.run(
         _fly(
@@ -242,8 +254,35 @@ def _run(
             config=config,
             record_dir=record_dir,
             status_line=status_line,
+            view=view,
         )
     )
+
+
+def _view_options(
+    view: bool, port: int | None, host: str | None, control: bool
+) -> ViewOptions | None:
+    """--view's options; each of them without --view is a mistake, said before flying."""
+    if not view:
+        given = [n for n, v in (("--view-port", port), ("--view-host", host)) if v is not None]
+        given += ["--view-control"] if control else []
+        if given:
+            click.echo(f"error: {', '.join(given)} needs --view", err=True)
+            sys.exit(EXIT_CONFIG)
+        return None
+    from ardrone_autoland.view import DEFAULT_PORT, ViewOptions, missing_dependency
+
+    problem = missing_dependency()
+    if problem is not None:
+        click.echo(f"error: {problem}", err=True)
+        sys.exit(EXIT_CONFIG)
+    options = ViewOptions(host or "127.0.0.1", DEFAULT_PORT if port is None else port, control)
+    from ardrone_autoland.view.server import is_loopback
+
+    if not is_loopback(options.host):
+        what = "and command the drone" if control else "the flight"
+        click.echo(f"warning: others on the network can see {what}: {options.host}", err=True)
+    return options
 
 
 def build_config(
@@ -368,6 +407,13 @@ class _Interrupts:
             self._command("emergency")
         self.landing_task.cancel()
 
+    def request(self, action: Literal["land", "emergency"]) -> None:
+        """The view's Land now / Emergency: exactly a first / second Ctrl-C."""
+        if self.landing_task is None or self.landing_task.done():
+            return  # not flying (connecting, or over): nothing to land
+        while self.count < (1 if action == "land" else 2):
+            self()
+
     def _command(self, name: Literal["land", "emergency"]) -> None:
         if self.drone is not None:
             # The drone's channels may already be closing; the exit path lands anyway.
@@ -386,6 +432,7 @@ async def _fly(
     config: LandingConfig,
     record_dir: Path | None,
     status_line: bool,
+    view: ViewOptions | None = None,
 ) -> int:
     from ardrone_autoland.drone import Drone
     from ardrone_autoland.mission import land_and_wait, run_landing
@@ -427,6 +474,20 @@ async def _fly(
                 }
             )
             stack.callback(recorder.close)
+        live = None
+        if view is not None:
+            from ardrone_autoland.view import start_live_view
+
+            try:
+                page = {"sim": sim_scenario is not None, "record_dir": str(record_dir or "")}
+                live = await start_live_view(
+                    config, view, on_command=interrupts.request, page_info=page
+                )
+            except OSError as exc:
+                _echo_result(f"error: cannot serve the view on {view.host}:{view.port}: {exc}")
+                return EXIT_CONFIG
+            stack.push_async_callback(live.close)
+            click.echo(f"view: {live.url}", err=True)
         client = Drone(
             host,
             at_port=ports["at_port"],
@@ -447,7 +508,11 @@ async def _fly(
             return EXIT_LINK_LOST
         interrupts.drone = drone
         status: _StatusLine | _StatusLog = _StatusLine() if status_line else _StatusLog()
-        task = asyncio.create_task(run_landing(drone, config, recorder=recorder, on_update=status))
+        sink: RecorderLike | None = recorder
+        on_update: Callable[[MissionUpdate], object] = status
+        if live is not None:
+            sink, on_update = live.recorder(recorder), live.on_update(status)
+        task = asyncio.create_task(run_landing(drone, config, recorder=sink, on_update=on_update))
         interrupts.landing_task = task
         code: int
         summary: dict[str, Any] = {"host": host, "sim": sim_scenario is not None}
@@ -525,6 +590,8 @@ async def _fly(
                 result=to_jsonable(result),
             )
             code = EXIT_LANDED if on_marker else EXIT_NOT_ON_MARKER
+        if live is not None:
+            live.final = {**summary, "exit_code": code}
         if recorder is not None:
             try:
                 recorder.write_summary({**summary, "exit_code": code})
