@@ -141,7 +141,7 @@ class Series:
 SERIES_NAMES = ("estimate", "vision", "sonar")
 
 
-def _r(value: float | None, digits: int = 4) -> float | None:
+def _r(value: float | None, digits: int = 5) -> float | None:
     if value is None or not math.isfinite(value):
         return None
     return round(float(value), digits)

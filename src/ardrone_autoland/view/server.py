@@ -104,6 +104,7 @@ class ViewServer:
         app = web.Application(client_max_size=4096, middlewares=[self._host_check])
         app.router.add_get("/", self._index)
         app.router.add_get("/static/{name}", self._static)
+        app.router.add_get("/favicon.ico", self._no_icon)
         app.router.add_get("/api/state", self._state)
         app.router.add_post("/api/command", self._command)
         if self.hub is not None:
@@ -189,6 +190,9 @@ class ViewServer:
         if name not in STATIC_FILES:
             raise web.HTTPNotFound()
         return web.Response(text=_asset(name), content_type=STATIC_FILES[name])
+
+    async def _no_icon(self, request: web.Request) -> web.Response:
+        return web.Response(status=204)
 
     async def _state(self, request: web.Request) -> web.Response:
         if self.hub is not None:
