@@ -55,7 +55,8 @@ def live_flight(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> dict[
         page.goto(url)
         page.wait_for_selector('#video[data-marker-drawn="1"]', timeout=60_000)
         page.wait_for_function(
-            f"() => {json.dumps(sorted(PHASES))}.includes(document.getElementById('phase').textContent)"
+            "phases => phases.includes(document.getElementById('phase').textContent)",
+            arg=sorted(PHASES),
         )
         out["buttons"] = page.locator("#land-now, #emergency, #controls button").count()
         out["command_status"] = page.evaluate(

@@ -112,9 +112,11 @@ class ViewServer:
         else:
             app.router.add_get("/api/flight", self._flight)
             app.router.add_get("/api/frame/{n}", self._frame)
-        self._runner = web.AppRunner(app, handle_signals=False, access_log=None)
+        self._runner = web.AppRunner(
+            app, handle_signals=False, access_log=None, shutdown_timeout=1.0
+        )
         await self._runner.setup()
-        site = web.TCPSite(self._runner, self.host, self.port, shutdown_timeout=1.0)
+        site = web.TCPSite(self._runner, self.host, self.port)
         await site.start()
         server = site._server
         sockets = getattr(server, "sockets", None) or []
@@ -244,7 +246,9 @@ class ViewServer:
         await ws.prepare(request)
         self._sockets.add(ws)
         hub.clients += 1
-        sender = asyncio.create_task(self._send_loop(ws, hub), name="view-client")
+        sender = asyncio.create_task(
+            self._send_loop(ws, hub, request.transport), name="view-client"
+        )
         try:
             async for msg in ws:  # the page sends nothing we use; read to see it close
                 if msg.type in (WSMsgType.ERROR, WSMsgType.CLOSE):
@@ -257,7 +261,9 @@ class ViewServer:
             self._sockets.discard(ws)
         return ws
 
-    async def _send_loop(self, ws: web.WebSocketResponse, hub: LiveHub) -> None:
+    async def _send_loop(
+        self, ws: web.WebSocketResponse, hub: LiveHub, transport: asyncio.BaseTransport | None
+    ) -> None:
         cursors: dict[str, int] = {}
         sent_version = -1
         sent_frame = -1
@@ -282,11 +288,12 @@ class ViewServer:
                     return
                 await hub.wait_change()
         except TimeoutError:
-            # Not reading: its buffer is full. Close it rather than wait on it.
+            # Not reading: its buffer is full. Cut it off (a close handshake would wait on
+            # the same full buffer), which also ends its read loop and frees its place.
             self.clients_dropped += 1
             log.info("view_client_dropped", reason="send timeout")
-            with contextlib.suppress(Exception):
-                await ws.close()
+            if isinstance(transport, asyncio.Transport):
+                transport.abort()
         except (ConnectionResetError, RuntimeError):
             with contextlib.suppress(Exception):
                 await ws.close()
