@@ -45,9 +45,16 @@ class AutolandProcess:
         )
         self.stderr_lines: list[str] = []
         self._lines: queue.Queue[str | None] = queue.Queue()
+        self._stdout: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+        self._out_reader = threading.Thread(target=self._read_stdout, daemon=True)
+        self._out_reader.start()
         self.stdout = ""
+
+    def _read_stdout(self) -> None:
+        assert self.proc.stdout is not None
+        self._stdout.extend(self.proc.stdout)
 
     def _read(self) -> None:
         assert self.proc.stderr is not None
@@ -73,12 +80,13 @@ class AutolandProcess:
 
     def wait(self, timeout_s: float = 120.0) -> int:
         try:
-            out, _ = self.proc.communicate(timeout=timeout_s)
+            self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             self.kill()
             raise
-        self.stdout = out or ""
         self._reader.join(timeout=5.0)
+        self._out_reader.join(timeout=5.0)
+        self.stdout = "".join(self._stdout)
         return self.proc.returncode
 
     def kill(self) -> None:

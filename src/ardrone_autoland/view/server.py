@@ -19,6 +19,7 @@ import hmac
 import ipaddress
 import json
 import secrets
+import socket
 from collections.abc import Callable
 from importlib import resources
 from typing import Any, Literal
@@ -72,7 +73,7 @@ class ViewServer:
         page_info: dict[str, Any] | None = None,
         max_clients: int = 100,
         send_timeout_s: float = 5.0,
-        writer_limit_bytes: int = 256 * 1024,
+        writer_limit_bytes: int = 128 * 1024,
     ) -> None:
         if (hub is None) == (replay is None):
             raise ValueError("a view serves either a live hub or a replay")
@@ -93,7 +94,7 @@ class ViewServer:
         self.commands: list[tuple[float, Action]] = []
         self.clients_refused = 0
         self.clients_dropped = 0
-        self._sockets: set[web.WebSocketResponse] = set()
+        self._sockets: dict[web.WebSocketResponse, asyncio.BaseTransport | None] = {}
         self._runner: web.AppRunner | None = None
         self._page = self._render_page()
         self.url = ""
@@ -137,10 +138,17 @@ class ViewServer:
             self.hub._notify()
             await asyncio.sleep(linger_s)
             await self.hub.close(final)
-        for ws in list(self._sockets):
-            with contextlib.suppress(Exception):
-                async with asyncio.timeout(0.5):
-                    await ws.close()
+        # Close handshakes in their own tasks: one with a client that stopped reading
+        # waits on a full buffer, and is cut off instead (never awaited from here).
+        closing = [asyncio.create_task(_close_quietly(ws)) for ws in self._sockets]
+        if closing:
+            _, stuck = await asyncio.wait(closing, timeout=0.5)
+            for task in stuck:
+                task.cancel()
+            for ws, transport in self._sockets.items():
+                if not ws.closed and isinstance(transport, asyncio.Transport):
+                    transport.abort()
+            await asyncio.gather(*closing, return_exceptions=True)
         if self._runner is not None:
             await self._runner.cleanup()
             self._runner = None
@@ -244,7 +252,13 @@ class ViewServer:
             writer_limit=self.writer_limit_bytes,
         )
         await ws.prepare(request)
-        self._sockets.add(ws)
+        sock = request.transport.get_extra_info("socket") if request.transport else None
+        if sock is not None:
+            # A small kernel buffer too: a client that stops reading is noticed within a
+            # few frames (and dropped after send_timeout_s), not after megabytes.
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, self.writer_limit_bytes)
+        self._sockets[ws] = request.transport
         hub.clients += 1
         sender = asyncio.create_task(
             self._send_loop(ws, hub, request.transport), name="view-client"
@@ -258,7 +272,7 @@ class ViewServer:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await sender
             hub.clients -= 1
-            self._sockets.discard(ws)
+            self._sockets.pop(ws, None)
         return ws
 
     async def _send_loop(
@@ -314,6 +328,11 @@ class ViewServer:
         return web.Response(
             body=jpeg, content_type="image/jpeg", headers={"Cache-Control": "max-age=3600"}
         )
+
+
+async def _close_quietly(ws: web.WebSocketResponse) -> None:
+    with contextlib.suppress(Exception):
+        await ws.close()
 
 
 # The page loads nothing from elsewhere and runs no inline script.
