@@ -119,8 +119,9 @@ async def _rough_clients(
             await asyncio.sleep(0.3)
 
     def stall() -> None:
-        s = socket.create_connection((host, int(port)))
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # before connect: the window
+        s.connect((host, int(port)))
         s.sendall(
             (
                 f"GET /ws HTTP/1.1\r\nHost: {host_port}\r\nUpgrade: websocket\r\n"

@@ -72,7 +72,7 @@ class ViewServer:
         record_event: Callable[..., None] | None = None,
         page_info: dict[str, Any] | None = None,
         max_clients: int = 100,
-        send_timeout_s: float = 5.0,
+        send_timeout_s: float = 2.0,
         writer_limit_bytes: int = 128 * 1024,
     ) -> None:
         if (hub is None) == (replay is None):
