@@ -238,11 +238,16 @@ function drawTrack() {
   tctx.fillText(`ground track, ±${(r * 100).toFixed(0)} cm`, 6, 14);
 }
 
-let plotQueued = false;
+// Plots redraw every point: at most 5 times a second live (state comes at 10 Hz), so a
+// long flight costs the browser little; at once when scrubbing a replay.
+let plotQueued = false, plotDrawnAt = 0;
 function queuePlots() {
   if (plotQueued) return;
   plotQueued = true;
-  requestAnimationFrame(() => { plotQueued = false; drawPlot(); drawTrack(); });
+  const wait = cursorT !== null ? 0 : Math.max(0, 200 - (performance.now() - plotDrawnAt));
+  setTimeout(() => requestAnimationFrame(() => {
+    plotQueued = false; plotDrawnAt = performance.now(); drawPlot(); drawTrack();
+  }), wait);
 }
 
 // ---------------------------------------------------------------- live
