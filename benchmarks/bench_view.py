@@ -223,6 +223,8 @@ def fly_once(setup: str, seed: int, browsers: list[Any]) -> Flight:
         # The pages keep what they measured (the last 5000 delays; a landing has fewer
         # frames) after the flight ends; read it then.
         code, cpu_s = fly.reap()
+        if code != 0:
+            print(f"  {setup}: exit {code}: {''.join(fly.out).strip()}", file=sys.stderr)
         sampler.stop()
         if clients is not None:
             clients.wait(timeout=30)
@@ -265,13 +267,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3, help="flights per set-up")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--only", choices=SETUPS, help="fly this set-up only")
     args = parser.parse_args()
     if not Path(CHROMIUM).exists():
         sys.exit(f"{CHROMIUM} is missing: apt-get install -y chromium")
     flights: list[Flight] = []
     with _browsers(2) as browsers:
         for i in range(args.repeats):
-            for setup in SETUPS:
+            for setup in [args.only] if args.only else SETUPS:
                 f = fly_once(setup, args.seed, browsers)
                 flights.append(f)
                 print(
