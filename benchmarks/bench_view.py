@@ -22,6 +22,8 @@ Reported (medians over the repeats, and ratios against ``no view`` of the same r
   start record to the landing_finished event, per video frame the mission processed in
   that span, and the view's added CPU per frame against ``no view`` (the whole process's
   CPU from wait4 is printed per flight too; it includes the view's ~0.4 s of imports);
+* the CPU the two browsers (Chromium and Playwright's driver) used from opening the page
+  to the end of the flight, per frame;
 * the delay from a frame's capture (the mission's capture time) to the moment the page
   drew it (median and 95th percentile over every frame both browsers drew): the frame's
   age when encoded plus the wall-clock time from encoding to drawing, same machine.
@@ -75,6 +77,7 @@ class Flight:
     tick_p99_ms: float
     max_nav_age_ms: float
     delays_s: list[float] = field(default_factory=list)
+    browser_cpu_s: float = 0.0
 
 
 class _CpuSampler:
@@ -112,6 +115,32 @@ class _CpuSampler:
             return before[-1] if before else (self.samples[0][1] if self.samples else 0.0)
 
         return at(t1) - at(t0)
+
+
+def _browser_cpu_s(exclude: int) -> float:
+    """CPU seconds so far of this script's descendants (Playwright's driver and the
+    Chromium processes), except the fly child: what the browsers cost the machine."""
+    tick = os.sysconf("SC_CLK_TCK")
+    parents: dict[int, int] = {}
+    cpu: dict[int, float] = {}
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", encoding="ascii", errors="replace") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        parents[int(entry)] = int(fields[1])
+        cpu[int(entry)] = (int(fields[11]) + int(fields[12])) / tick
+    me, total = os.getpid(), 0.0
+    for pid, seconds in cpu.items():
+        p, seen = pid, 0
+        while p not in (0, 1, me, exclude) and seen < 64:
+            p, seen = parents.get(p, 0), seen + 1
+        if p == me and pid != exclude:
+            total += seconds
+    return total
 
 
 def _ws_clients(url: str) -> subprocess.Popen[str]:
@@ -214,6 +243,7 @@ def fly_once(setup: str, seed: int, browsers: list[Any]) -> Flight:
         delays: list[float] = []
         if setup == "view, 2 ws clients":
             clients = _ws_clients(fly.wait_url())
+        browser_cpu0 = _browser_cpu_s(fly.proc.pid)
         if setup == "view, 2 browsers":
             url = fly.wait_url()
             for b in browsers:
@@ -223,6 +253,7 @@ def fly_once(setup: str, seed: int, browsers: list[Any]) -> Flight:
         # The pages keep what they measured (the last 5000 delays; a landing has fewer
         # frames) after the flight ends; read it then.
         code, cpu_s = fly.reap()
+        browser_cpu = _browser_cpu_s(fly.proc.pid) - browser_cpu0
         if code != 0:
             print(f"  {setup}: exit {code}: {''.join(fly.out).strip()}", file=sys.stderr)
         sampler.stop()
@@ -255,6 +286,7 @@ def fly_once(setup: str, seed: int, browsers: list[Any]) -> Flight:
         tick_p99_ms=_percentile(periods_ms, 0.99),
         max_nav_age_ms=max(nav_ages, default=float("nan")) * 1000.0,
         delays_s=delays,
+        browser_cpu_s=browser_cpu,
     )
 
 
@@ -280,7 +312,8 @@ def main() -> None:
                 print(
                     f"  run {i + 1} {setup:<17} exit {f.code} {f.distance_cm} cm "
                     f"{f.landing_s} s, cpu {f.cpu_s:.2f} s / {f.frames} frames, landing "
-                    f"{f.landing_cpu_s:.2f} s / {f.landing_frames} frames",
+                    f"{f.landing_cpu_s:.2f} s / {f.landing_frames} frames, browsers "
+                    f"{f.browser_cpu_s:.2f} s",
                     file=sys.stderr,
                 )
     print(f"bench_view: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
@@ -289,10 +322,10 @@ def main() -> None:
     header = (
         "| set-up | exit codes | distance (cm) | landing (s) | tick p99 (ms) | max navdata age"
         " (ms) | CPU per frame (ms) | added CPU per frame (ms) | capture-to-display median"
-        " / p95 (ms) |"
+        " / p95 (ms) | browsers' CPU per frame (ms) |"
     )
     print(header)
-    print("|" + " --- |" * 9)  # one column per figure
+    print("|" + " --- |" * 10)  # one column per figure
     base_cpu = None
     for setup in SETUPS:
         group = [f for f in flights if f.setup == setup]
@@ -310,13 +343,18 @@ def main() -> None:
             else "-"
         )
         ratio = cpu_per_frame / base_cpu if base_cpu else float("nan")
+        browsers = (
+            f"{_median([f.browser_cpu_s / f.frames * 1000.0 for f in group if f.frames]):.1f}"
+            if setup == "view, 2 browsers"
+            else "-"
+        )
         print(
             f"| {setup} | {' '.join(str(f.code) for f in group)} "
             f"| {_median([f.distance_cm for f in group]):.2f} "
             f"| {_median([f.landing_s for f in group]):.2f} "
             f"| {_median([f.tick_p99_ms for f in group]):.1f} "
             f"| {_median([f.max_nav_age_ms for f in group]):.0f} "
-            f"| {cpu_per_frame:.2f} (x{ratio:.2f}) | {added:+.2f} | {delay} |"
+            f"| {cpu_per_frame:.2f} (x{ratio:.2f}) | {added:+.2f} | {delay} | {browsers} |"
         )
 
 

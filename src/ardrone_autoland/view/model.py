@@ -217,6 +217,8 @@ class ViewModel:
             name = str(fields.get("event"))
             detail = {k: v for k, v in fields.items() if k != "event"}
             self.events.append({"t_s": t_s, "event": name, "detail": detail})
+            if name in ("takeoff", "airborne") and self.phase == "preflight":
+                self.phase = "takeoff"  # the first phase record comes once airborne
             if name == "landing_finished":
                 self.outcome = str(detail.get("reason"))
 
