@@ -23,6 +23,7 @@ SUBCOMMANDS: dict[str, str] = {
     "replay": "ardrone_autoland.cli.replay",
     "plot": "ardrone_autoland.cli.plot",
     "reset": "ardrone_autoland.cli.reset",
+    "view": "ardrone_autoland.cli.view",
 }
 
 

@@ -164,6 +164,10 @@ def _controller_record(pilot: PilotState) -> dict[str, object]:
         "marker_ever_seen": c.marker_ever_seen,
         "last_seen_s": c.last_seen_s,
         "slicing": c.slicing,
+        # Why DESCEND waits (the gate, the committed blind descent): for the live view.
+        "gusty": c.gusty,
+        "gate_since_s": c.gate_since_s,
+        "committed_s": c.committed_s,
     }
 
 
