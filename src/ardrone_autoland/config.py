@@ -77,7 +77,8 @@ class MarkerConfig:
     marker_id: int = -1
     # Side of the black square, metres (the paper's marker: 13 cm).
     marker_size_m: float = 0.13
-    # OpenCV predefined dictionary name.
+    # OpenCV predefined dictionary name (ARUCO_ORIGINAL, 4X4_50, APRILTAG_36h11, ...) or
+    # the path of an OpenCV dictionary YAML file (nmarkers, markersize, marker_0, ...).
     dictionary: str = "ARUCO_ORIGINAL"
     # Detections of a lower quality (0..1: partly hidden, blurred) are not fused.
     min_quality: float = 0.0
@@ -92,6 +93,12 @@ class MarkerConfig:
     pad_first_small_id: int = 100
 
     def __post_init__(self) -> None:
+        from ardrone_autoland.vision.dictionaries import aruco_dictionary
+
+        try:
+            aruco_dictionary(self.dictionary)
+        except ValueError as exc:
+            raise ValueError(f"dictionary: {exc}") from exc
         if self.pad_small_size_m <= 0:
             raise ValueError(f"pad_small_size_m must be positive, got {self.pad_small_size_m}")
         if self.pad_first_small_id < 0:

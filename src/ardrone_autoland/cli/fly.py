@@ -123,6 +123,11 @@ def _parse_target(
 @click.option("--marker-id", type=int, help="land only on this marker id (default: any)")
 @click.option("--marker-size-m", type=float, help="side of the marker's black square, metres")
 @click.option(
+    "--marker-dictionary",
+    help="ArUco dictionary: a predefined name (ARUCO_ORIGINAL, 4X4_50, APRILTAG_36h11, ...) "
+    "or an OpenCV dictionary YAML file ([marker] dictionary)",
+)
+@click.option(
     "--landing-pad",
     is_flag=True,
     help="land on the multi-marker pad of `autoland marker --pad` ([marker] pad = ring; with "
@@ -161,6 +166,7 @@ def command(
     camera_path: Path | None,
     marker_id: int | None,
     marker_size_m: float | None,
+    marker_dictionary: str | None,
     landing_pad: bool,
     nested_pad: bool,
     pad_small_size_m: float | None,
@@ -184,6 +190,7 @@ def command(
             pad=pad_kind,
             pad_small_size_m=pad_small_size_m,
             pad_first_small_id=pad_first_small_id,
+            dictionary=marker_dictionary,
         )
         if sim:
             config, scenario = sim_config_and_scenario(config, scenario)
@@ -256,6 +263,7 @@ def build_config(
     pad: str | None = None,
     pad_small_size_m: float | None = None,
     pad_first_small_id: int | None = None,
+    dictionary: str | None = None,
 ) -> LandingConfig:
     """The file's config with the command-line options on top (options win)."""
     config = load_config(config_path) if config_path is not None else LandingConfig()
@@ -277,6 +285,8 @@ def build_config(
         overrides.setdefault("marker", {})["pad_small_size_m"] = pad_small_size_m
     if pad_first_small_id is not None:
         overrides.setdefault("marker", {})["pad_first_small_id"] = pad_first_small_id
+    if dictionary is not None:
+        overrides.setdefault("marker", {})["dictionary"] = dictionary
     return config_from_dict(overrides, base=config) if overrides else config
 
 

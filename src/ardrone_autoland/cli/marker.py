@@ -7,7 +7,22 @@ from pathlib import Path
 import click
 
 from ardrone_autoland.vision.markers import LandingPad
-from ardrone_autoland.vision.printable import marker_sheet, pad_sheet, sheet_png, sheet_svg
+from ardrone_autoland.vision.printable import (
+    Sheet,
+    marker_sheet,
+    pad_sheet,
+    sheet_png,
+    sheet_svg,
+)
+
+# A PNG is rasterised in memory, one byte per pixel: A0 at 300 dpi is 139 megapixels.
+MAX_PNG_MEGAPIXELS = 200.0
+
+
+class MarkerError(click.ClickException):
+    """A one-line ``Error: ...`` and exit status 2 (bad options), before anything is written."""
+
+    exit_code = 2
 
 
 @click.command("marker")
@@ -23,7 +38,8 @@ from ardrone_autoland.vision.printable import marker_sheet, pad_sheet, sheet_png
     "--dictionary",
     default="ARUCO_ORIGINAL",
     show_default=True,
-    help="OpenCV predefined dictionary (ARUCO_ORIGINAL, 4X4_50, APRILTAG_36h11, ...).",
+    help="OpenCV predefined dictionary (ARUCO_ORIGINAL, 4X4_50, APRILTAG_36h11, ...) or an "
+    "OpenCV dictionary YAML file (nmarkers, markersize, marker_0, ...).",
 )
 @click.option(
     "--pad",
@@ -72,9 +88,14 @@ def command(
     """Write a printable ArUco marker (SVG at physical size, or PNG at --dpi)."""
     suffix = output.suffix.lower()
     if suffix not in (".svg", ".png"):
-        raise click.BadParameter("the output must end in .svg or .png", param_hint="-o")
-    if size_m <= 0 or small_size_m <= 0 or dpi <= 0:
-        raise click.BadParameter("sizes and --dpi must be positive")
+        raise MarkerError("the output (-o) must end in .svg or .png")
+    parent = output.parent
+    if not parent.is_dir():
+        raise MarkerError(f"the output folder {str(parent)!r} does not exist")
+    if output.is_dir():
+        raise MarkerError(f"the output {str(output)!r} is a folder")
+    if not (size_m > 0 and small_size_m > 0 and dpi > 0):
+        raise MarkerError("--size-m, --small-size-m and --dpi must be positive")
     try:
         if pad:
             layout = LandingPad.default(
@@ -85,19 +106,45 @@ def command(
                 nested=nested,
                 dictionary=dictionary,
             )
+            ids = layout.ids
+            if len(set(ids)) != len(ids):
+                small = [m.marker_id for m in layout.markers[1:]]
+                raise MarkerError(
+                    f"--id {marker_id} is also one of the pad's small marker ids "
+                    f"({min(small)}-{max(small)}): choose another --id or --first-small-id"
+                )
             sheet = pad_sheet(layout, dictionary)
         else:
             if nested:
-                raise click.BadParameter("--nested needs --pad", param_hint="--nested")
+                raise MarkerError("--nested needs --pad")
             sheet = marker_sheet(marker_id, size_m, dictionary)
     except ValueError as exc:
-        raise click.BadParameter(str(exc)) from exc
-    if suffix == ".svg":
-        output.write_text(sheet_svg(sheet), encoding="utf-8")
-    else:
-        output.write_bytes(sheet_png(sheet, dpi))
+        raise MarkerError(str(exc)) from exc
+    if suffix == ".png":
+        _check_png_size(sheet, dpi)
+    try:
+        if suffix == ".svg":
+            output.write_text(sheet_svg(sheet), encoding="utf-8")
+        else:
+            output.write_bytes(sheet_png(sheet, dpi))
+    except OSError as exc:
+        raise MarkerError(f"cannot write {str(output)!r}: {exc.strerror}") from exc
     click.echo(
         f"wrote {output} ({sheet.width_mm:.1f} x {sheet.height_mm:.1f} mm"
         + (f", {dpi:g} dpi" if suffix == ".png" else "")
         + "); print at 100 % and check the black square with a ruler"
     )
+
+
+def _check_png_size(sheet: Sheet, dpi: float) -> None:
+    """Refuse a raster that would not fit in memory, naming the DPI that would fit."""
+    w_px = sheet.width_mm * dpi / 25.4
+    h_px = sheet.height_mm * dpi / 25.4
+    megapixels = w_px * h_px / 1e6
+    if megapixels > MAX_PNG_MEGAPIXELS:
+        fit = dpi * (MAX_PNG_MEGAPIXELS / megapixels) ** 0.5
+        raise MarkerError(
+            f"a {sheet.width_mm / 1000:.2f} x {sheet.height_mm / 1000:.2f} m sheet at {dpi:g} "
+            f"dpi is {w_px:.0f} x {h_px:.0f} px ({megapixels:.0f} megapixels, limit "
+            f"{MAX_PNG_MEGAPIXELS:.0f}): use --dpi {int(fit)} or less, or write an SVG"
+        )

@@ -24,6 +24,11 @@ from numpy.typing import NDArray
 
 from ardrone_autoland.vision.camera import CameraModel
 from ardrone_autoland.vision.corners import refine_corners_from_edges
+from ardrone_autoland.vision.dictionaries import (
+    DictionarySpec,
+    aruco_dictionary,
+    dictionary_label,
+)
 from ardrone_autoland.vision.imageops import detected_ids, polygon_size_px, to_gray
 from ardrone_autoland.vision.pose import (
     CameraPose,
@@ -46,25 +51,13 @@ PoseMethod = Literal["ippe_square", "epnp"]
 CornerRefinement = Literal["edges", "subpix", "none"]
 
 
-def aruco_dictionary(name: str) -> cv2.aruco.Dictionary:
-    """An OpenCV predefined dictionary by name: ``ARUCO_ORIGINAL``, ``4X4_50``,
-    ``DICT_6X6_250``, ``APRILTAG_36h11``, ... (case-insensitive, ``DICT_`` optional)."""
-    key = name.strip().upper()
-    if not key.startswith("DICT_"):
-        key = "DICT_" + key
-    value = getattr(cv2.aruco, key, None)
-    if not isinstance(value, int):
-        known = sorted(n[5:] for n in dir(cv2.aruco) if n.startswith("DICT_") and n == n.upper())
-        raise ValueError(f"unknown ArUco dictionary {name!r}; known: {', '.join(known)}")
-    return cv2.aruco.getPredefinedDictionary(value)
-
-
-def marker_bits(dictionary: str, marker_id: int) -> NDArray[np.uint8]:
+def marker_bits(dictionary: DictionarySpec, marker_id: int) -> NDArray[np.uint8]:
     """The marker's cells including its one-cell black border: 1 = white, 0 = black."""
     d = aruco_dictionary(dictionary)
     if not 0 <= marker_id < d.bytesList.shape[0]:
         raise ValueError(
-            f"marker id {marker_id} not in {dictionary} (0..{d.bytesList.shape[0] - 1})"
+            f"marker id {marker_id} not in {dictionary_label(dictionary)} "
+            f"(0..{d.bytesList.shape[0] - 1})"
         )
     cells = d.markerSize + 2
     img = cv2.aruco.generateImageMarker(d, marker_id, cells, borderBits=1)
@@ -105,7 +98,7 @@ class LandingPad:
         *,
         nested: bool = False,
         nested_cells: float = 0.6,
-        dictionary: str = "ARUCO_ORIGINAL",
+        dictionary: DictionarySpec = "ARUCO_ORIGINAL",
     ) -> LandingPad:
         """The main marker ringed by small ones: ``per_side`` along each edge plus the four
         corners (ids from ``first_small_id``, clockwise from the top-left corner).
@@ -139,8 +132,8 @@ class LandingPad:
         inner = nested_marker(main, first_small_id + len(ring), dictionary, nested_cells)
         if inner is None:
             raise ValueError(
-                f"marker {main_id} of {dictionary} has no 2x2 square of white cells to nest "
-                "a marker in"
+                f"marker {main_id} of {dictionary_label(dictionary)} has no 2x2 square of "
+                "white cells to nest a marker in"
             )
         return cls((main, *small, inner))
 
@@ -166,7 +159,10 @@ class LandingPad:
 
 
 def nested_marker(
-    main: PadMarker, marker_id: int, dictionary: str = "ARUCO_ORIGINAL", cells: float = 0.6
+    main: PadMarker,
+    marker_id: int,
+    dictionary: DictionarySpec = "ARUCO_ORIGINAL",
+    cells: float = 0.6,
 ) -> PadMarker | None:
     """A marker inside the largest square of white code cells of ``main`` (the idea of the
     ArUco "fractal" and nested AprilTag pads), or ``None`` if there is no 2x2 one.
@@ -246,7 +242,7 @@ class MarkerDetector:
         camera: CameraModel,
         *,
         marker_size_m: float = 0.13,
-        dictionary: str = "ARUCO_ORIGINAL",
+        dictionary: DictionarySpec = "ARUCO_ORIGINAL",
         marker_id: int | None = None,
         pad: LandingPad | None = None,
         method: PoseMethod = "ippe_square",
@@ -265,7 +261,8 @@ class MarkerDetector:
             raise ValueError(f"unknown pose method {method!r}")
         self.camera = camera
         self.marker_size_m = marker_size_m
-        self.dictionary_name = dictionary
+        self.dictionary = dictionary
+        self.dictionary_name = dictionary_label(dictionary)
         self.marker_id = marker_id
         self.pad = pad
         self.method: PoseMethod = method

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from ardrone_autoland.vision.dictionaries import DictionarySpec, dictionary_label
 from ardrone_autoland.vision.markers import LandingPad, aruco_dictionary, marker_bits
 
 
@@ -29,14 +30,13 @@ class Sheet:
     captions: tuple[tuple[float, float, float, str], ...]  # (x, baseline y, font mm, text)
 
 
-def _canonical(dictionary: str) -> str:
-    aruco_dictionary(dictionary)  # validates the name
-    key = dictionary.strip().upper()
-    return key[5:] if key.startswith("DICT_") else key
+def _canonical(dictionary: DictionarySpec) -> str:
+    aruco_dictionary(dictionary)  # validates it
+    return dictionary_label(dictionary)
 
 
 def _marker_rects(
-    dictionary: str, marker_id: int, size_mm: float, x0_mm: float, y0_mm: float
+    dictionary: DictionarySpec, marker_id: int, size_mm: float, x0_mm: float, y0_mm: float
 ) -> list[tuple[float, float, float, float]]:
     bits = marker_bits(dictionary, marker_id)
     cells = bits.shape[0]
@@ -58,7 +58,7 @@ def _marker_rects(
 def marker_sheet(
     marker_id: int,
     size_m: float,
-    dictionary: str = "ARUCO_ORIGINAL",
+    dictionary: DictionarySpec = "ARUCO_ORIGINAL",
     *,
     quiet_zone_m: float | None = None,
 ) -> Sheet:
@@ -84,12 +84,13 @@ def marker_sheet(
     )
 
 
-def pad_sheet(pad: LandingPad, dictionary: str = "ARUCO_ORIGINAL") -> Sheet:
+def pad_sheet(pad: LandingPad, dictionary: DictionarySpec = "ARUCO_ORIGINAL") -> Sheet:
     """Every marker of ``pad`` at its place (the pad frame's y axis points up the sheet)."""
     name = _canonical(dictionary)
     x_min, x_max, y_min, y_max = pad.extent_m()
     smallest = min(m.size_m for m in pad.markers)
-    quiet_mm = max(10.0, 2000.0 * smallest / 7)
+    cells = marker_bits(dictionary, pad.main.marker_id).shape[0]
+    quiet_mm = max(10.0, 2000.0 * smallest / cells)  # two cells of the smallest marker
     rects: list[tuple[float, float, float, float]] = []
     for m in pad.markers:
         size_mm = m.size_m * 1000.0
