@@ -165,11 +165,13 @@ def test_no_marker_in_either_opencv_convention(
         MarkerDetector(CAM, method="epnp"),
     ):
         fake = _FakeAruco(nothing)
+        # Both passes (the fast one-window pass, then the full one) see "nothing".
         det._aruco = fake  # type: ignore[assignment]
+        det._aruco_fast = fake  # type: ignore[assignment]
         assert det.detect_corners(img) == []
         assert det.detect(img) == []
         assert det.detect(img, attitude_rad=(0.0, 0.0)) == []
-        assert fake.calls == 3
+        assert fake.calls == 6 if det.fast_threshold_window_px else 3
 
 
 def test_the_real_detector_returns_what_the_wrapper_expects(scene: SyntheticCamera) -> None:

@@ -12,8 +12,6 @@ the intersections of adjacent lines.
 
 from __future__ import annotations
 
-import math
-
 import cv2
 import numpy as np
 from numpy.typing import NDArray
@@ -48,6 +46,14 @@ def _distort_px(points: FloatArray, camera: CameraModel) -> FloatArray:
     return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
 
+# Why an edge refinement gives up (the caller then keeps cornerSubPix corners); counted
+# by the detector, reported by the benchmark.
+FAIL_SHORT = "side_too_short"
+FAIL_BORDER = "edge_at_image_border"
+FAIL_CONTRAST = "too_few_edge_points"
+FAIL_MOVED = "moved_too_far"
+
+
 def refine_corners_from_edges(
     gray: NDArray[np.uint8],
     corners_px: FloatArray,
@@ -63,82 +69,160 @@ def refine_corners_from_edges(
     the code cells inside. ``None`` when an edge has too little contrast or too few
     usable points (the caller keeps the cornerSubPix corners).
     """
-    c = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
+    quads = np.asarray(corners_px, dtype=np.float64).reshape(1, 4, 2)
+    out, why = refine_quads_from_edges(gray, quads, camera, cells=cells, min_contrast=min_contrast)
+    return None if why[0] else out[0]
+
+
+def refine_quads_from_edges(
+    gray: NDArray[np.uint8],
+    quads_px: FloatArray,
+    camera: CameraModel,
+    *,
+    cells: int = 7,
+    min_contrast: float = 20.0,
+) -> tuple[FloatArray, list[str]]:
+    """:func:`refine_corners_from_edges` for N quads (Nx4x2) at once.
+
+    Returns the refined quads (Nx4x2; a failed one keeps its input corners) and, per quad,
+    ``""`` or why it failed (``FAIL_*``). Every side of every quad is sampled in one
+    ``remap`` and fitted with array operations: a pad's 17 markers cost about what one
+    costs, where a Python loop per side cost ~1 ms per marker.
+    """
+    c = np.asarray(quads_px, dtype=np.float64).reshape(-1, 4, 2)
+    nq = c.shape[0]
+    why = [""] * nq
+    if nq == 0:
+        return c.copy(), why
     h, w = gray.shape[:2]
-    sides = np.roll(c, -1, axis=0) - c  # side i runs from corner i to corner i+1
-    lengths = np.hypot(sides[:, 0], sides[:, 1])
-    if lengths.min() < 8.0:
-        return None
-    dirs = sides / lengths[:, None]
-    nrms = np.column_stack([-dirs[:, 1], dirs[:, 0]])
+    sides = np.roll(c, -1, axis=1) - c  # side i runs from corner i to corner i+1
+    lengths = np.hypot(sides[..., 0], sides[..., 1])  # (N, 4)
+    min_len = lengths.min(axis=1)
+    short = min_len < 8.0
+    dirs = sides / np.maximum(lengths, 1e-9)[..., None]
+    nrms = np.stack([-dirs[..., 1], dirs[..., 0]], axis=-1)
     mids = c + sides / 2
-    outward = np.sum(nrms * (mids - c.mean(axis=0)), axis=1) >= 0
-    nrms[~outward] *= -1.0  # towards the quiet zone
-    # All four sides sampled in one remap: the same sample count and profile for each.
-    reach = float(np.clip(0.3 * lengths.min() / cells, 1.5, 4.0))
-    n_samples = int(np.clip(lengths.min() / 2.0, 6, 48))
-    s = np.linspace(0.12, 0.88, n_samples)
-    offsets = np.arange(-reach, reach + 1e-9, 0.25)
-    base = c[:, None, :] + s[None, :, None] * sides[:, None, :]  # (4, n, 2)
-    pts = base[:, :, None, :] + offsets[None, None, :, None] * nrms[:, None, None, :]
-    mx = pts[..., 0].reshape(4 * n_samples, -1).astype(np.float32)
-    my = pts[..., 1].reshape(4 * n_samples, -1).astype(np.float32)
-    if mx.min() < 0 or my.min() < 0 or mx.max() > w - 1 or my.max() > h - 1:
-        return None  # an edge at the image border: its profile is cut
+    outward = np.sum(nrms * (mids - c.mean(axis=1, keepdims=True)), axis=-1) >= 0
+    nrms = np.where(outward[..., None], nrms, -nrms)  # towards the quiet zone
+    # Per quad, the same profile and sample count on its four sides as before batching:
+    # a profile of +-reach (a third of a cell, 1.5..4 px) in 0.25 px steps, and
+    # min side / 2 (6..48) samples along each side; shorter ones are padded and masked.
+    step = 0.25
+    reach = np.clip(0.3 * min_len / cells, 1.5, 4.0)  # (N,)
+    n_off = np.floor(2.0 * reach / step + 1e-9 / step).astype(np.int64) + 1
+    n_s = np.clip(min_len / 2.0, 6, 48).astype(np.int64)
+    omax, smax = int(n_off.max()), int(n_s.max())
+    col = np.arange(omax)
+    in_reach = col[None, :] < n_off[:, None]  # (N, omax)
+    offsets = np.where(in_reach, -reach[:, None] + step * col[None, :], 0.0)
+    idx = np.arange(smax)
+    s = 0.12 + 0.76 * idx[None, :] / np.maximum(n_s[:, None] - 1, 1)  # (N, smax)
+    s_ok = idx[None, :] < n_s[:, None]
+    s = np.where(s_ok, s, 0.5)
+    base = c[:, :, None, :] + s[:, None, :, None] * sides[:, :, None, :]  # (N, 4, smax, 2)
+    pts = base[..., None, :] + offsets[:, None, None, :, None] * nrms[:, :, None, None, :]
+    mx = pts[..., 0].reshape(nq * 4 * smax, -1).astype(np.float32)
+    my = pts[..., 1].reshape(nq * 4 * smax, -1).astype(np.float32)
+    # An edge at the image border has its profile cut (only the samples in reach count).
+    used = in_reach[:, None, None, :] & s_ok[:, None, :, None]
+    px, py = pts[..., 0], pts[..., 1]
+    outside = used & ((px < 0) | (py < 0) | (px > w - 1) | (py > h - 1))
+    border = outside.reshape(nq, -1).any(axis=1)
+    # Only the part of the image under the samples is converted to float.
+    x0 = int(np.clip(np.floor(mx.min()) - 1, 0, w - 1))
+    y0 = int(np.clip(np.floor(my.min()) - 1, 0, h - 1))
+    x1 = int(np.clip(np.ceil(mx.max()) + 2, x0 + 1, w))
+    y1 = int(np.clip(np.ceil(my.max()) + 2, y0 + 1, h))
+    roi = np.asarray(gray[y0:y1, x0:x1], dtype=np.float32)
     prof = np.asarray(
-        cv2.remap(np.asarray(gray, dtype=np.float32), mx, my, cv2.INTER_LINEAR), np.float64
-    )
-    k = max(1, len(offsets) // 6)
-    dark = prof[:, :k].mean(axis=1)
-    light = prof[:, -k:].mean(axis=1)
+        cv2.remap(roi, mx - np.float32(x0), my - np.float32(y0), cv2.INTER_LINEAR), np.float64
+    ).reshape(nq, 4, smax, -1)
+    prof = np.where(in_reach[:, None, None, :], prof, 0.0)
+    # Dark and light levels: the mean of the first and last sixth of each quad's profile.
+    k = np.maximum(1, n_off // 6)
+    csum = np.concatenate([np.zeros((*prof.shape[:-1], 1)), np.cumsum(prof, axis=-1)], axis=-1)
+
+    quad_index = np.arange(nq)
+
+    def at(a: FloatArray, i: NDArray[np.int64]) -> FloatArray:
+        # a[q, side, sample, i[q]] for every quad q.
+        return np.asarray(a[quad_index, :, :, i])
+
+    kq = k[:, None, None].astype(np.float64)
+    dark = at(csum, k) / kq
+    light = (at(csum, n_off) - at(csum, n_off - k)) / kq
     contrast = light - dark
-    ok = contrast > min_contrast
+    ok = (contrast > min_contrast) & s_ok[:, None, :]
+    norm = (prof - dark[..., None]) / np.where(ok, contrast, 1.0)[..., None]
+    norm = np.where(in_reach[:, None, None, :], norm, 0.0)
     # Edge position by the area method: for a monotone step of any symmetric blur (and for
     # a pixel-area-sampled step under linear interpolation) the edge sits at ``t_end -
     # integral of the normalised profile``. Unlike a half-level crossing it has no bias
     # depending on where the edge falls between pixel centres.
-    norm = (prof - dark[:, None]) / np.where(ok, contrast, 1.0)[:, None]
-    step = offsets[1] - offsets[0]
-    area = (norm.sum(axis=1) - 0.5 * (norm[:, 0] + norm[:, -1])) * step
-    t = (offsets[-1] - area).reshape(4, n_samples)
-    good = ok.reshape(4, n_samples) & (np.abs(t) < reach)
-    edge_all = base + t[:, :, None] * nrms[:, None, :]
-    lines: list[tuple[FloatArray, FloatArray]] = []  # (point, unit direction), undistorted
-    for i in range(4):
-        if good[i].sum() < max(4, n_samples // 3):
-            return None
-        e = _undistort_px(edge_all[i][good[i]], camera)
-        line = _fit_line(e)
-        # One robust pass: drop points far off the line (a nick, a specular glint).
-        resid = (e - line[0]) @ np.array([-line[1][1], line[1][0]])
-        keep = np.abs(resid) < max(0.3, 3.0 * float(np.std(resid)))
-        if keep.sum() >= 4 and not keep.all():
-            line = _fit_line(e[keep])
-        lines.append(line)
-    out = np.zeros((4, 2))
-    for i in range(4):
-        # Corner i is where side i-1 (ending at it) meets side i (starting at it).
-        p1, d1 = lines[(i - 1) % 4]
-        p2, d2 = lines[i]
-        m = np.column_stack([d1, -d2])
-        if abs(np.linalg.det(m)) < 1e-6:
-            return None
-        t = np.linalg.solve(m, p2 - p1)
-        out[i] = p1 + t[0] * d1
-    out = _distort_px(out, camera)
+    area = (norm.sum(axis=-1) - 0.5 * (norm[..., 0] + at(norm, n_off - 1))) * step
+    t_end = (-reach + step * (n_off - 1))[:, None, None]
+    t = t_end - area  # (N, 4, smax)
+    reach = reach[:, None, None]
+    good = ok & (np.abs(t) < reach)
+    n_good = good.sum(axis=2)  # (N, 4)
+    few = (n_good < np.maximum(4, n_s // 3)[:, None]).any(axis=1)
+    edge = base + t[..., None] * nrms[:, :, None, :]
+    e = _undistort_px(edge.reshape(-1, 2), camera).reshape(edge.shape)
+    wgt = good.astype(np.float64)
+    mean, d = _fit_lines(e, wgt)
+    # One robust pass: drop points far off the line (a nick, a specular glint).
+    nrm_line = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    resid = np.sum((e - mean[:, :, None, :]) * nrm_line[:, :, None, :], axis=-1)
+    cnt = np.maximum(wgt.sum(axis=2), 1.0)
+    mu = (resid * wgt).sum(axis=2) / cnt
+    sd = np.sqrt(np.maximum(((resid - mu[..., None]) ** 2 * wgt).sum(axis=2) / cnt, 0.0))
+    keep = (np.abs(resid) < np.maximum(0.3, 3.0 * sd)[..., None]) & good
+    refit = keep.sum(axis=2) >= 4
+    wgt2 = np.where(refit[..., None], keep.astype(np.float64), wgt)
+    mean, d = _fit_lines(e, wgt2)
+    # Corner i is where side i-1 (ending at it) meets side i (starting at it).
+    p1, d1 = np.roll(mean, 1, axis=1), np.roll(d, 1, axis=1)
+    p2, d2 = mean, d
+    det = d1[..., 0] * (-d2[..., 1]) - (-d2[..., 0]) * d1[..., 1]
+    parallel = np.asarray((np.abs(det) < 1e-6).any(axis=1), dtype=bool)
+    rhs = p2 - p1
+    t1 = (rhs[..., 0] * (-d2[..., 1]) - (-d2[..., 0]) * rhs[..., 1]) / np.where(
+        np.abs(det) < 1e-6, 1.0, det
+    )
+    out = p1 + t1[..., None] * d1
+    out = _distort_px(out.reshape(-1, 2), camera).reshape(nq, 4, 2)
     # A refinement that moves a corner by more than a third of a cell went wrong.
-    if np.max(np.linalg.norm(out - c, axis=1)) > max(1.5, 0.35 * _side(c) / cells):
-        return None
-    return out
+    moved = np.max(np.linalg.norm(out - c, axis=2), axis=1)
+    side = np.mean(lengths, axis=1)
+    too_far = ~(moved <= np.maximum(1.5, 0.35 * side / cells))
+    result = c.copy()
+    for q in range(nq):
+        if short[q]:
+            why[q] = FAIL_SHORT
+        elif border[q]:
+            why[q] = FAIL_BORDER
+        elif few[q] or parallel[q]:
+            why[q] = FAIL_CONTRAST
+        elif too_far[q]:
+            why[q] = FAIL_MOVED
+        else:
+            result[q] = out[q]
+    return result, why
 
 
-def _fit_line(points: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Total least squares: the centroid and the principal direction (2x2 eigenproblem)."""
-    mean = points.mean(axis=0)
-    d = points - mean
-    sxx, syy, sxy = float(d[:, 0] @ d[:, 0]), float(d[:, 1] @ d[:, 1]), float(d[:, 0] @ d[:, 1])
-    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
-    return mean, np.array([math.cos(angle), math.sin(angle)])
+def _fit_lines(points: FloatArray, weights: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Weighted total least squares per side: centroids and principal directions.
+
+    ``points`` (N, 4, S, 2), ``weights`` (N, 4, S) of 0/1; the 2x2 eigenproblem in closed
+    form."""
+    wsum = np.maximum(weights.sum(axis=2), 1e-12)
+    mean = (points * weights[..., None]).sum(axis=2) / wsum[..., None]
+    dlt = (points - mean[:, :, None, :]) * np.sqrt(weights)[..., None]
+    sxx = np.sum(dlt[..., 0] ** 2, axis=2)
+    syy = np.sum(dlt[..., 1] ** 2, axis=2)
+    sxy = np.sum(dlt[..., 0] * dlt[..., 1], axis=2)
+    angle = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    return mean, np.stack([np.cos(angle), np.sin(angle)], axis=-1)
 
 
 def _side(c: FloatArray) -> float:

@@ -23,7 +23,7 @@ import structlog
 from numpy.typing import NDArray
 
 from ardrone_autoland.vision.camera import CameraModel
-from ardrone_autoland.vision.corners import refine_corners_from_edges
+from ardrone_autoland.vision.corners import refine_quads_from_edges
 from ardrone_autoland.vision.dictionaries import (
     DictionarySpec,
     aruco_dictionary,
@@ -32,15 +32,15 @@ from ardrone_autoland.vision.dictionaries import (
 from ardrone_autoland.vision.imageops import detected_ids, polygon_size_px, to_gray
 from ardrone_autoland.vision.pose import (
     CameraPose,
-    choose_pose,
+    PoseChoice,
     marker_object_points,
     position_sigma_m,
     project_points,
     refine_pose,
     reprojection_error_px,
+    resolve_pose,
     solve_epnp,
     solve_ippe_square,
-    solve_planar,
     solve_with_attitude,
 )
 
@@ -202,6 +202,11 @@ class MarkerObservation:
     ``position_error_m`` is the predicted bound (three standard deviations, RMS over x, y,
     z) on the position error, from the corners' geometry and
     :meth:`MarkerDetector.corner_noise_for_px`.
+
+    ``ambiguous`` is True when the planar two-fold ambiguity could not be resolved (no
+    attitude given, no recent pose of this marker, both solutions reprojecting alike: see
+    :func:`~ardrone_autoland.vision.pose.resolve_pose`); the pose is then the more level
+    solution and ``alternative_*`` the other one. See :attr:`ambiguity_m`.
     """
 
     marker_id: int
@@ -218,10 +223,29 @@ class MarkerObservation:
     marker_ids: tuple[int, ...] = ()
     attitude_fixed: bool = False
     position_error_m: float = math.nan
+    ambiguous: bool = False
+    alternative_position_m: tuple[float, float, float] | None = None
+    alternative_yaw_rad: float = math.nan
+    alternative_reprojection_error_px: float = math.nan
 
     @property
     def height_m(self) -> float:
         return self.camera_position_m[2]
+
+    @property
+    def ambiguity_m(self) -> float:
+        """How far apart the two planar solutions put the camera (0 when not ambiguous).
+
+        An ambiguous fix is ``reliable=False``, its ``quality`` is quartered and its
+        ``position_error_m`` is at least this: a filter should inflate its measurement
+        variance by ``ambiguity_m ** 2`` (or skip it while it has an estimate), never take
+        it at full weight.
+        """
+        if not self.ambiguous or self.alternative_position_m is None:
+            return 0.0
+        return float(
+            np.linalg.norm(np.subtract(self.camera_position_m, self.alternative_position_m))
+        )
 
 
 def _macroblock_padded(size_px: int, padded_px: int) -> bool:
@@ -254,6 +278,9 @@ class MarkerDetector:
         corner_noise_px: float = 0.1,
         corner_noise_cell_px: float = 2.5,
         pad_accuracy_m: float = 0.01,
+        fast_threshold_window_px: int = 7,
+        ambiguity_ratio: float = 4.0,
+        prior_max_age_frames: int = 15,
     ) -> None:
         if marker_size_m <= 0:
             raise ValueError("marker_size_m must be positive")
@@ -276,12 +303,24 @@ class MarkerDetector:
         # A pad pose resting on small markers alone must be good to this (3 sigma), or it
         # is not reported: see _detect_pad.
         self.pad_accuracy_m = pad_accuracy_m
+        if corner_refinement not in ("edges", "subpix", "none"):
+            raise ValueError(f"unknown corner refinement {corner_refinement!r}")
+        if fast_threshold_window_px < 0 or fast_threshold_window_px in (1, 2):
+            raise ValueError(
+                "fast_threshold_window_px must be 0 (off) or an odd size of at least 3, "
+                f"got {fast_threshold_window_px}"
+            )
+        self.corner_refinement: CornerRefinement = corner_refinement
+        self.corner_refinement_win_px = corner_refinement_win_px
         params = cv2.aruco.DetectorParameters()
-        # "none" is OpenCV's default, kept only to measure what refinement buys.
+        # "subpix" is ArUco's own CORNER_REFINE_SUBPIX and "none" OpenCV's default, both
+        # kept to measure what the edge refinement buys. "edges" asks ArUco for its raw
+        # corners: the edge fit needs only a seed within a pixel or so, and cornerSubPix
+        # is run here, on the markers whose edges cannot be fitted (see detect_corners).
         params.cornerRefinementMethod = (
-            cv2.aruco.CORNER_REFINE_NONE
-            if corner_refinement == "none"
-            else cv2.aruco.CORNER_REFINE_SUBPIX
+            cv2.aruco.CORNER_REFINE_SUBPIX
+            if corner_refinement == "subpix"
+            else cv2.aruco.CORNER_REFINE_NONE
         )
         params.cornerRefinementWinSize = corner_refinement_win_px
         # OpenCV's 0.125 drops a whole marker when its code holds a large black quad (id 7
@@ -291,13 +330,43 @@ class MarkerDetector:
         params.minMarkerDistanceRate = 0.05
         params.cornerRefinementMinAccuracy = 0.01
         params.cornerRefinementMaxIterations = 50
-        if corner_refinement not in ("edges", "subpix", "none"):
-            raise ValueError(f"unknown corner refinement {corner_refinement!r}")
-        self.corner_refinement: CornerRefinement = corner_refinement
         aruco_dict = aruco_dictionary(dictionary)
         self._cells = int(aruco_dict.markerSize) + 2
         self._aruco = cv2.aruco.ArucoDetector(aruco_dict, params)
-        self._previous: dict[int, FloatArray] = {}
+        # The fast pass: one adaptive-threshold window instead of OpenCV's three (3, 13 and
+        # 23 px), a third of the cost of detectMarkers, which is most of a frame's time.
+        # The full pass runs only when it finds nothing wanted (see detect_corners).
+        self.fast_threshold_window_px = fast_threshold_window_px
+        self._aruco_fast: cv2.aruco.ArucoDetector | None = None
+        if fast_threshold_window_px and corner_refinement == "edges":
+            fast = cv2.aruco.DetectorParameters()
+            for name in (
+                "cornerRefinementMethod",
+                "cornerRefinementWinSize",
+                "minMarkerDistanceRate",
+            ):
+                setattr(fast, name, getattr(params, name))
+            fast.adaptiveThreshWinSizeMin = fast_threshold_window_px
+            fast.adaptiveThreshWinSizeMax = fast_threshold_window_px
+            self._aruco_fast = cv2.aruco.ArucoDetector(aruco_dict, fast)
+        self._subpix_criteria = (
+            cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER,
+            params.cornerRefinementMaxIterations,
+            params.cornerRefinementMinAccuracy,
+        )
+        # Counters for the benchmark and the docs: markers refined from their edges, and
+        # why the others fell back to cornerSubPix; frames that needed the full pass.
+        self.refinement_counts: dict[str, int] = {}
+        self.full_pass_frames = 0
+        # The planar ambiguity: one solution must reproject ambiguity_ratio times worse to
+        # lose on the data alone; a marker's pose of at most prior_max_age_frames detect()
+        # calls ago (0.5 s at 30 fps by default) is the prior for the next.
+        if ambiguity_ratio < 1.0 or prior_max_age_frames < 0:
+            raise ValueError("ambiguity_ratio must be >= 1 and prior_max_age_frames >= 0")
+        self.ambiguity_ratio = ambiguity_ratio
+        self.prior_max_age_frames = prior_max_age_frames
+        self._previous: dict[int, tuple[int, FloatArray]] = {}
+        self._frame = 0
         self._scaled: dict[tuple[int, int], CameraModel] = {}
 
     def corner_noise_for_px(self, size_px: float) -> float:
@@ -319,6 +388,17 @@ class MarkerDetector:
         """Forget the previous poses (used only to resolve the planar ambiguity)."""
         self._previous.clear()
 
+    def _prior(self, key: int) -> FloatArray | None:
+        seen = self._previous.get(key)
+        if seen is None or self._frame - seen[0] > self.prior_max_age_frames:
+            return None
+        return seen[1]
+
+    def _remember(self, key: int, choice: PoseChoice | None, pose: CameraPose | None) -> None:
+        # Only a resolved pose becomes the prior: an ambiguous guess would make itself right.
+        if pose is not None and (choice is None or not choice.ambiguous):
+            self._previous[key] = (self._frame, pose.r_world_cam)
+
     def _camera_for(self, image: NDArray[np.uint8]) -> CameraModel:
         h, w = image.shape[:2]
         if (w, h) == self.camera.size_px:
@@ -339,16 +419,48 @@ class MarkerDetector:
     ) -> list[tuple[int, FloatArray]]:
         """``(id, corners 4x2)`` of every decoded marker, sub-pixel refined.
 
-        ArUco's cornerSubPix corners seed the edge-line refinement (see
+        ArUco's raw corners seed the edge-line refinement (see
         :mod:`ardrone_autoland.vision.corners`); where that cannot run (an edge at the
-        image border, low contrast) the cornerSubPix corners are kept.
+        image border, low contrast) ``cornerSubPix`` refines them instead, as ArUco's
+        CORNER_REFINE_SUBPIX would. Detection is a fast pass with one threshold window,
+        then OpenCV's full three-window pass if the fast one found nothing wanted.
         """
         gray = to_gray(image)
-        corners, raw_ids, _rejected = self._aruco.detectMarkers(gray)
+        best = self._quads(gray, self._aruco_fast) if self._aruco_fast is not None else {}
+        if not self._wanted(best):
+            if self._aruco_fast is not None:
+                self.full_pass_frames += 1
+            best = self._quads(gray, self._aruco)
+        if not best or self.corner_refinement != "edges":
+            return list(best.items())
+        cam = camera if camera is not None else self._camera_for(image)
+        keys = list(best)
+        quads = np.stack([best[k] for k in keys])
+        refined, why = refine_quads_from_edges(gray, quads, cam, cells=self._cells)
+        # ArUco's raw corners can be a pixel off; the edge profiles, centred on them, then
+        # sit off-centre and their dark and light levels take in some of the blurred edge.
+        # A second fit from the first one's corners is centred (and seed-independent:
+        # within 0.01 px of the fit seeded by cornerSubPix on rendered markers).
+        again = [i for i, w in enumerate(why) if not w]
+        if again:
+            second, why2 = refine_quads_from_edges(gray, refined[again], cam, cells=self._cells)
+            for j, i in enumerate(again):
+                if not why2[j]:
+                    refined[i] = second[j]
+        out: list[tuple[int, FloatArray]] = []
+        for i, key in enumerate(keys):
+            reason = why[i] or "edges"
+            self.refinement_counts[reason] = self.refinement_counts.get(reason, 0) + 1
+            out.append((key, refined[i] if not why[i] else self._subpix(gray, quads[i])))
+        return out
+
+    def _quads(
+        self, gray: NDArray[np.uint8], detector: cv2.aruco.ArucoDetector
+    ) -> dict[int, FloatArray]:
+        corners, raw_ids, _rejected = detector.detectMarkers(gray)
         ids = detected_ids(raw_ids)
         if ids.size == 0 or corners is None or len(corners) != ids.size:
-            return []
-        cam = camera if camera is not None else self._camera_for(image)
+            return {}
         # One quad per id: the largest (a code's inner black quad can decode as well).
         best: dict[int, FloatArray] = {}
         for raw_id, c in zip(ids, corners, strict=True):
@@ -356,15 +468,27 @@ class MarkerDetector:
             key = int(raw_id)
             if key not in best or polygon_size_px(quad) > polygon_size_px(best[key]):
                 best[key] = quad
-        out: list[tuple[int, FloatArray]] = []
-        for key, quad in best.items():
-            pts = quad
-            if self.corner_refinement == "edges":
-                refined = refine_corners_from_edges(gray, quad, cam, cells=self._cells)
-                if refined is not None:
-                    pts = refined
-            out.append((key, pts))
-        return out
+        return best
+
+    def _wanted(self, found: dict[int, FloatArray]) -> bool:
+        # Whether the fast pass found what detect() would use; if not, the full pass runs,
+        # so a frame the fast pass misses costs 1.3x, never a lost marker.
+        if self.pad is not None:
+            # The main marker: a fast pass that finds a few small ones may have missed
+            # others, and one small marker alone rarely gives a pose good to 1 cm.
+            return self.pad.main.marker_id in found
+        if self.marker_id is not None:
+            return self.marker_id in found
+        return bool(found)
+
+    def _subpix(self, gray: NDArray[np.uint8], quad: FloatArray) -> FloatArray:
+        # What ArUco's CORNER_REFINE_SUBPIX does: cornerSubPix with a window of at most
+        # corner_refinement_win_px, and at most 0.3 of a cell (OpenCV's relative size).
+        cell_px = polygon_size_px(quad) / self._cells
+        win = int(min(self.corner_refinement_win_px, max(1, round(0.3 * cell_px))))
+        pts = np.ascontiguousarray(quad, dtype=np.float32).reshape(4, 1, 2)
+        out = cv2.cornerSubPix(gray, pts, (win, win), (-1, -1), self._subpix_criteria)
+        return np.asarray(out, dtype=np.float64).reshape(4, 2)
 
     def detect(
         self, image: NDArray[np.uint8], *, attitude_rad: tuple[float, float] | None = None
@@ -376,6 +500,7 @@ class MarkerDetector:
         only position and yaw are solved. With a pad configured, one observation for the
         whole pad is returned (``marker_id`` = the main marker's id).
         """
+        self._frame += 1
         camera = self._camera_for(image)
         found = self.detect_corners(image, camera)
         if self.pad is not None:
@@ -386,7 +511,7 @@ class MarkerDetector:
             if self.marker_id is not None and marker_id != self.marker_id:
                 continue
             obj = marker_object_points(self.marker_size_m)
-            pose = self._solve(marker_id, obj, corners, camera, attitude_rad, square=True)
+            pose, choice = self._solve(marker_id, obj, corners, camera, attitude_rad)
             if pose is None:
                 continue
             bound = self._position_error_m(obj, corners, camera, pose, attitude_rad)
@@ -399,6 +524,7 @@ class MarkerDetector:
                 attitude_rad,
                 (marker_id,),
                 position_error_m=bound,
+                choice=choice,
             )
             if obs is not None:
                 out.append(obs)
@@ -411,24 +537,21 @@ class MarkerDetector:
         corners: FloatArray,
         camera: CameraModel,
         attitude_rad: tuple[float, float] | None,
-        *,
-        square: bool,
-    ) -> CameraPose | None:
+    ) -> tuple[CameraPose | None, PoseChoice | None]:
         if self.method == "epnp":
-            return solve_epnp(obj, corners, camera)
+            return solve_epnp(obj, corners, camera), None
         if attitude_rad is not None:
-            return solve_with_attitude(obj, corners, camera, attitude_rad[0], attitude_rad[1])
-        candidates = (
-            solve_ippe_square(corners, camera, self.marker_size_m)
-            if square
-            else solve_planar(obj, corners, camera)
+            pose = solve_with_attitude(obj, corners, camera, attitude_rad[0], attitude_rad[1])
+            self._remember(key, None, pose)
+            return pose, None
+        choice = resolve_pose(
+            solve_ippe_square(corners, camera, self.marker_size_m),
+            previous_r_world_cam=self._prior(key),
+            clear_ratio=self.ambiguity_ratio,
         )
-        pose = choose_pose(candidates, previous_r_world_cam=self._previous.get(key))
-        if pose is not None and not square:
-            pose = refine_pose(obj, corners, camera, pose)
-        if pose is not None:
-            self._previous[key] = pose.r_world_cam
-        return pose
+        pose = None if choice is None else choice.pose
+        self._remember(key, choice, pose)
+        return pose, choice
 
     def _observation(
         self,
@@ -441,6 +564,7 @@ class MarkerDetector:
         ids: tuple[int, ...],
         size_px: float | None = None,
         position_error_m: float = math.nan,
+        choice: PoseChoice | None = None,
     ) -> MarkerObservation | None:
         err = pose.reprojection_error_px
         if not math.isfinite(err) or err > self.reject_reprojection_error_px:
@@ -467,6 +591,23 @@ class MarkerDetector:
         )
         reliable = err <= self.max_reprojection_error_px and size >= self.min_size_px
         c = pose.position_m
+        alt = choice.alternative if choice is not None and choice.ambiguous else None
+        extra: dict[str, object] = {}
+        if alt is not None:
+            # Never at full weight: either solution may be the right one.
+            reliable = False
+            quality *= 0.25
+            a = alt.position_m
+            gap = float(np.linalg.norm(a - c))
+            position_error_m = (
+                max(position_error_m, gap) if math.isfinite(position_error_m) else gap
+            )
+            extra = {
+                "ambiguous": True,
+                "alternative_position_m": (float(a[0]), float(a[1]), float(a[2])),
+                "alternative_yaw_rad": float(alt.angles_rad[0]),
+                "alternative_reprojection_error_px": float(alt.reprojection_error_px),
+            }
         return MarkerObservation(
             marker_id=marker_id,
             corners_px=corners,
@@ -482,6 +623,7 @@ class MarkerDetector:
             marker_ids=ids,
             attitude_fixed=attitude_rad is not None and self.method != "epnp",
             position_error_m=float(position_error_m),
+            **extra,  # type: ignore[arg-type]
         )
 
     def _detect_pad(
@@ -490,35 +632,21 @@ class MarkerDetector:
         camera: CameraModel,
         shape: tuple[int, ...],
         attitude_rad: tuple[float, float] | None,
+        *,
+        retry: bool = True,
     ) -> MarkerObservation | None:
         assert self.pad is not None
         objs: list[FloatArray] = []
         imgs: list[FloatArray] = []
         ids: list[int] = []
-        best: tuple[float, CameraPose] | None = None
         for marker_id, corners in found:
             pm = self.pad.marker(marker_id)
             if pm is None or marker_id in ids:
                 continue
-            obj = marker_object_points(pm.size_m, pm.center_xy_m)
-            # Each marker alone first: its IPPE pose (shifted to the pad frame) seeds the
-            # joint solve, and a marker that disagrees with its own corners is dropped.
-            cands = solve_planar(obj, corners, camera)
-            if not cands or cands[0].reprojection_error_px > self.reject_reprojection_error_px:
-                continue
-            objs.append(obj)
+            objs.append(marker_object_points(pm.size_m, pm.center_xy_m))
             imgs.append(corners)
             ids.append(marker_id)
-            size = polygon_size_px(corners)
-            if best is None or size > best[0]:
-                chosen = choose_pose(
-                    cands,
-                    attitude_rad=attitude_rad,
-                    previous_r_world_cam=self._previous.get(self.pad.main.marker_id),
-                )
-                if chosen is not None:
-                    best = (size, chosen)
-        if not ids or best is None:
+        if not ids:
             return None
         # Far away, the small markers' corners are a few pixels apart and only add noise
         # (measured: 1 m over the default pad, 0.5 mm worse with them): use markers of at
@@ -536,16 +664,49 @@ class MarkerDetector:
         ids = [ids[i] for i in keep]
         obj_all = np.vstack(objs)
         img_all = np.vstack(imgs)
+        main_key = self.pad.main.marker_id
         pose: CameraPose | None
+        choice: PoseChoice | None = None
         if self.method == "epnp":
             pose = solve_epnp(obj_all, img_all, camera)
         elif attitude_rad is not None:
             pose = solve_with_attitude(obj_all, img_all, camera, attitude_rad[0], attitude_rad[1])
+            self._remember(main_key, None, pose)
         else:
-            pose = refine_pose(obj_all, img_all, camera, best[1])
-            self._previous[self.pad.main.marker_id] = pose.r_world_cam
+            # The largest marker's two closed-form IPPE poses (moved to the pad frame: its
+            # axes are the pad's) each seed a joint refinement on every marker kept.
+            i = int(np.argmax([polygon_size_px(c) for c in imgs]))
+            pm = self.pad.marker(ids[i])
+            assert pm is not None
+            shift = np.array([pm.center_xy_m[0], pm.center_xy_m[1], 0.0])
+            seeds = [
+                CameraPose(p.r_world_cam, p.position_m + shift, p.reprojection_error_px)
+                for p in solve_ippe_square(imgs[i], camera, pm.size_m, refine=False)
+            ]
+            joint = sorted(
+                (refine_pose(obj_all, img_all, camera, p) for p in seeds),
+                key=lambda p: p.reprojection_error_px,
+            )
+            choice = resolve_pose(
+                joint, previous_r_world_cam=self._prior(main_key), clear_ratio=self.ambiguity_ratio
+            )
+            pose = None if choice is None else choice.pose
+            self._remember(main_key, choice, pose)
         if pose is None:
             return None
+        # A marker that disagrees with the pad's pose (a misread quad, a marker moved on
+        # the pad) is dropped and the pose solved again without it.
+        resid = (
+            project_points(obj_all, camera, pose.r_world_cam, pose.position_m) - img_all
+        ).reshape(-1, 4, 2)
+        per_marker = np.sqrt(np.mean(np.sum(resid * resid, axis=2), axis=1))
+        bad = per_marker > self.reject_reprojection_error_px
+        if bad.any():
+            if not retry or bad.all():
+                return None
+            good = {ids[j] for j in range(len(ids)) if not bad[j]}
+            again = [(k, c) for k, c in found if k in good]
+            return self._detect_pad(again, camera, shape, attitude_rad, retry=False)
         main = self.pad.main
         main_obj = marker_object_points(main.size_m, main.center_xy_m)
         main_px = project_points(main_obj, camera, pose.r_world_cam, pose.position_m)
@@ -577,6 +738,7 @@ class MarkerDetector:
             tuple(ids),
             size_px,
             position_error_m=bound,
+            choice=choice,
         )
 
     def _position_error_m(

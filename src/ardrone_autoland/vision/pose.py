@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -127,38 +128,45 @@ def solve_ippe_square(
     errors are ten times the noise. ``refine`` runs Levenberg-Marquardt from each, which
     usually brings both to the level pose; they stay distinct when the ambiguity is real.
     """
-    obj = UNIT_SQUARE * size_m
-    img = np.asarray(corners_px, dtype=np.float64).reshape(4, 1, 2)
-    n, rvecs, tvecs, _errs = cv2.solvePnPGeneric(
-        obj, img, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE_SQUARE
+    return _solve_generic(
+        UNIT_SQUARE * size_m, corners_px, camera, cv2.SOLVEPNP_IPPE_SQUARE, refine
     )
-    poses: list[CameraPose] = []
-    for i in range(int(n)):
-        r, c = pose_from_rvec_tvec(rvecs[i], tvecs[i])
-        if _valid(r, c):
-            pose = CameraPose(r, c, reprojection_error_px(obj, corners_px, camera, r, c))
-            poses.append(refine_pose(obj, corners_px, camera, pose) if refine else pose)
-    poses.sort(key=lambda p: p.reprojection_error_px)
-    return poses
 
 
 def solve_planar(
     object_points: FloatArray, image_points: FloatArray, camera: CameraModel
 ) -> list[CameraPose]:
     """Both IPPE solutions for any set of >= 4 coplanar points (z = 0), e.g. a marker pad."""
-    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
-    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
-    n, rvecs, tvecs, _errs = cv2.solvePnPGeneric(
-        obj, img, camera.matrix, camera.dist_coeffs, flags=cv2.SOLVEPNP_IPPE
-    )
-    poses = []
+    return _solve_generic(object_points, image_points, camera, cv2.SOLVEPNP_IPPE, True)
+
+
+def _solve_generic(
+    object_points: FloatArray,
+    image_points: FloatArray,
+    camera: CameraModel,
+    flag: int,
+    refine: bool,
+) -> list[CameraPose]:
+    # Kept in OpenCV's (rvec, tvec) until the end: each conversion is a Python round trip.
+    obj = np.ascontiguousarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.ascontiguousarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+    k, dist = camera.matrix, camera.dist_coeffs
+    n, rvecs, tvecs, _errs = cv2.solvePnPGeneric(obj, img, k, dist, flags=flag)
+    poses: list[CameraPose] = []
     for i in range(int(n)):
-        r, c = pose_from_rvec_tvec(rvecs[i], tvecs[i])
+        rvec, tvec = rvecs[i], tvecs[i]
+        if refine:
+            rvec, tvec = cv2.solvePnPRefineLM(obj, img, k, dist, rvec.copy(), tvec.copy())
+        r, c = pose_from_rvec_tvec(rvec, tvec)
+        if not _valid(r, c) and refine:
+            # LM left the valid side: keep the closed-form pose, as refine_pose does.
+            rvec, tvec = rvecs[i], tvecs[i]
+            r, c = pose_from_rvec_tvec(rvec, tvec)
         if _valid(r, c):
-            pose = CameraPose(
-                r, c, reprojection_error_px(object_points, image_points, camera, r, c)
-            )
-            poses.append(refine_pose(object_points, image_points, camera, pose))
+            proj, _ = cv2.projectPoints(obj, rvec, tvec, k, dist)
+            diff = proj.reshape(-1, 2) - img.reshape(-1, 2)
+            err = float(np.sqrt(np.mean(np.sum(diff * diff, axis=1))))
+            poses.append(CameraPose(r, c, err))
     poses.sort(key=lambda p: p.reprojection_error_px)
     return poses
 
@@ -214,6 +222,82 @@ def _axis_angle_rad(u: FloatArray, v: FloatArray) -> float:
 DOWN_AXIS = np.array([0.0, 0.0, -1.0])
 
 
+Resolution = Literal["single", "same", "attitude", "previous", "reprojection", "ambiguous"]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PoseChoice:
+    """One of the two planar solutions, and how it was chosen.
+
+    ``ambiguous`` is True when nothing decided between them (no attitude, no usable
+    previous pose, reprojection errors within ``clear_ratio``): ``pose`` is then only the
+    more level guess and ``alternative`` the other solution, either of which may be right.
+    """
+
+    pose: CameraPose
+    alternative: CameraPose | None
+    resolved_by: Resolution
+
+    @property
+    def ambiguous(self) -> bool:
+        return self.resolved_by == "ambiguous"
+
+
+def resolve_pose(
+    candidates: Sequence[CameraPose],
+    *,
+    attitude_rad: tuple[float, float] | None = None,
+    previous_r_world_cam: FloatArray | None = None,
+    clear_ratio: float = 4.0,
+    floor_px: float = 0.05,
+    prior_max_rad: float = math.radians(10.0),
+    same_rad: float = math.radians(1.0),
+) -> PoseChoice | None:
+    """Resolve the planar two-fold ambiguity, or say that it cannot be resolved.
+
+    The two IPPE poses reproject almost equally well when the marker is small or seen
+    nearly head-on, and then their tilts differ by a mirror about the line of sight. In
+    order of trust:
+
+    1. the IMU attitude: the solution whose tilt is closer to it;
+    2. the previous pose of the same marker (30 fps: it moves by a degree or so between
+       frames): the solution within ``prior_max_rad`` of it, if the other is clearly
+       farther (twice as far, and 5 degrees more);
+    3. the data: one solution reprojects ``clear_ratio`` times worse than the other (and
+       than ``floor_px``). On real photographs a wrong solution reprojected 1.6 times
+       *better* than the right one (``real-aruco/img_00.jpg``, marker 1), so a smaller
+       ratio is no evidence;
+    4. otherwise ``ambiguous``: the more level solution (a hovering drone over a floor
+       marker) with the other as ``alternative``.
+    """
+    if not candidates:
+        return None
+    if len(candidates) == 1:
+        return PoseChoice(candidates[0], None, "single")
+    best, second = candidates[0], candidates[1]
+    if rotation_angle_rad(best.r_world_cam, second.r_world_cam) < same_rad:
+        return PoseChoice(best, None, "same")  # both refined to the same pose
+    if attitude_rad is not None:
+        # Compare tilts only (the IMU gives no yaw here): the world's down direction seen in
+        # each camera frame, R^T (0, 0, -1), does not depend on yaw.
+        down_cam_imu = camera_rotation_world(0.0, *attitude_rad).T @ DOWN_AXIS
+        ranked = sorted(
+            candidates, key=lambda p: _axis_angle_rad(p.r_world_cam.T @ DOWN_AXIS, down_cam_imu)
+        )
+        return PoseChoice(ranked[0], ranked[1], "attitude")
+    if previous_r_world_cam is not None:
+        prev = previous_r_world_cam
+        ranked = sorted(candidates, key=lambda p: rotation_angle_rad(p.r_world_cam, prev))
+        near = rotation_angle_rad(ranked[0].r_world_cam, prev)
+        far = rotation_angle_rad(ranked[1].r_world_cam, prev)
+        if near <= prior_max_rad and far >= 2.0 * near + math.radians(5.0):
+            return PoseChoice(ranked[0], ranked[1], "previous")
+    if second.reprojection_error_px >= clear_ratio * max(best.reprojection_error_px, floor_px):
+        return PoseChoice(best, second, "reprojection")
+    ranked = sorted(candidates, key=lambda p: _axis_angle_rad(p.optical_axis_world, DOWN_AXIS))
+    return PoseChoice(ranked[0], ranked[1], "ambiguous")
+
+
 def choose_pose(
     candidates: Sequence[CameraPose],
     *,
@@ -221,34 +305,14 @@ def choose_pose(
     previous_r_world_cam: FloatArray | None = None,
     clear_ratio: float = 4.0,
 ) -> CameraPose | None:
-    """Resolve the planar two-fold ambiguity.
-
-    The two IPPE poses reproject almost equally well when the marker is small or seen
-    head-on (a downward camera over a flat marker), and then their tilts differ by a mirror
-    about the line of sight. In order of trust: the IMU attitude (closest optical axis);
-    the data, when one solution reprojects ``clear_ratio`` times worse; the previous pose;
-    and last the prior that a hovering drone is nearly level.
-    """
-    if not candidates:
-        return None
-    if len(candidates) == 1:
-        return candidates[0]
-    if attitude_rad is not None:
-        # Compare tilts only (the IMU gives no yaw here): the world's down direction seen in
-        # each camera frame, R^T (0, 0, -1), does not depend on yaw.
-        down_cam_imu = camera_rotation_world(0.0, *attitude_rad).T @ DOWN_AXIS
-        return min(
-            candidates,
-            key=lambda p: _axis_angle_rad(p.r_world_cam.T @ DOWN_AXIS, down_cam_imu),
-        )
-    best, second = candidates[0], candidates[1]
-    if second.reprojection_error_px > clear_ratio * max(best.reprojection_error_px, 0.05):
-        return best
-    if previous_r_world_cam is not None:
-        return min(
-            candidates, key=lambda p: rotation_angle_rad(p.r_world_cam, previous_r_world_cam)
-        )
-    return min(candidates, key=lambda p: _axis_angle_rad(p.optical_axis_world, DOWN_AXIS))
+    """The pose :func:`resolve_pose` picks (its guess, when the choice is ambiguous)."""
+    choice = resolve_pose(
+        candidates,
+        attitude_rad=attitude_rad,
+        previous_r_world_cam=previous_r_world_cam,
+        clear_ratio=clear_ratio,
+    )
+    return None if choice is None else choice.pose
 
 
 def normalized_points(image_points: FloatArray, camera: CameraModel) -> FloatArray:
