@@ -227,6 +227,7 @@ class MarkerObservation:
     alternative_position_m: tuple[float, float, float] | None = None
     alternative_yaw_rad: float = math.nan
     alternative_reprojection_error_px: float = math.nan
+    alternative_r_world_cam: FloatArray | None = None
 
     @property
     def height_m(self) -> float:
@@ -607,6 +608,7 @@ class MarkerDetector:
                 "alternative_position_m": (float(a[0]), float(a[1]), float(a[2])),
                 "alternative_yaw_rad": float(alt.angles_rad[0]),
                 "alternative_reprojection_error_px": float(alt.reprojection_error_px),
+                "alternative_r_world_cam": alt.r_world_cam,
             }
         return MarkerObservation(
             marker_id=marker_id,
