@@ -99,6 +99,22 @@ class Source:
             self._own_fx: Any = OwnEffects(blur_sigma_px=0.6, noise_sigma=2.0, h264=True)
             self._s = SyntheticCamera(CAM, marker_id=MARKER_ID, seed=seed)
 
+    def pad_views(self, n: int, rng: np.random.Generator) -> list[Image]:
+        """Views of the default landing pad (0.3-1.2 m, any yaw), through the same H.264."""
+        from ardrone_autoland.sim.render import Renderer
+        from ardrone_autoland.sim.scenario import Scenario
+
+        scenario = Scenario(marker_id=MARKER_ID, landing_pad=True)
+        renderer = Renderer(CAM, scenario.scene())
+        h264 = H264RoundTrip()
+        out = []
+        for _ in range(n):
+            z = rng.uniform(0.3, 1.2)
+            r = camera_rotation_world(rng.uniform(-math.pi, math.pi))
+            pos = (rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03), z)
+            out.append(h264(renderer.render(pos, r, effects=scenario.effects, rng=rng)))
+        return out
+
     def view(
         self, pos: tuple[float, float, float], r: NDArray[np.float64], *, marker: bool = True
     ) -> Image:
@@ -309,12 +325,16 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
         r = camera_rotation_world(rng.uniform(-math.pi, math.pi))
         images.append(src.view((rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05), z), r))
     grays = [cv2.cvtColor(i, cv2.COLOR_BGR2GRAY) for i in images]
+    pad_images = src.pad_views(frames, rng)
+    pad_grays = [cv2.cvtColor(i, cv2.COLOR_BGR2GRAY) for i in pad_images]
     plain = cv2.aruco.ArucoDetector(
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL),
         cv2.aruco.DetectorParameters(),
     )
     det = MarkerDetector(CAM)
     subpix = MarkerDetector(CAM, corner_refinement="subpix")
+    full = MarkerDetector(CAM, fast_threshold_window_px=0)
+    pad = MarkerDetector(CAM, pad=LandingPad.default())
 
     def once(fn: Callable[[int], object]) -> float:
         start = time.perf_counter()
@@ -329,6 +349,13 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
         (
             "MarkerDetector.detect, attitude given",
             lambda i: det.detect(images[i], attitude_rad=(0.0, 0.0)),
+        ),
+        ("MarkerDetector.detect, full pass only", lambda i: full.detect(images[i])),
+        ("pad: plain detectMarkers (gray)", lambda i: plain.detectMarkers(pad_grays[i])),
+        ("pad: MarkerDetector.detect (pad)", lambda i: pad.detect(pad_images[i])),
+        (
+            "pad: MarkerDetector.detect (pad), attitude",
+            lambda i: pad.detect(pad_images[i], attitude_rad=(0.0, 0.0)),
         ),
     ]
     for _name, fn in pipelines:  # warm-up: first-call allocations, caches
@@ -357,6 +384,25 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
             f"| {name:<44} | {1000 * t:8.3f} | {1000 * min(times[name]):6.3f} | "
             f"{1 / t:8.0f} | {statistics.median(ratios[name]):10.2f} |"
         )
+    single = statistics.median(
+        t / b
+        for t, b in zip(
+            times["MarkerDetector.detect (BGR in)"], times[pipelines[0][0]], strict=True
+        )
+    )
+    pad_ratio = statistics.median(
+        t / b
+        for t, b in zip(
+            times["pad: MarkerDetector.detect (pad)"],
+            times["MarkerDetector.detect (BGR in)"],
+            strict=True,
+        )
+    )
+    print(
+        f"pad detect / single-marker detect (same runs): {pad_ratio:.2f}; single-marker "
+        f"detect / plain detectMarkers: {single:.2f}; fast pass missed what was wanted in "
+        f"{det.full_pass_frames} of {det._frame} single-marker frames"
+    )
     print("paper: 24 frames/s")
 
 

@@ -120,46 +120,67 @@ def refine_quads_from_edges(
     s_ok = idx[None, :] < n_s[:, None]
     s = np.where(s_ok, s, 0.5)
     base = c[:, :, None, :] + s[:, None, :, None] * sides[:, :, None, :]  # (N, 4, smax, 2)
-    pts = base[..., None, :] + offsets[:, None, None, :, None] * nrms[:, :, None, None, :]
-    mx = pts[..., 0].reshape(nq * 4 * smax, -1).astype(np.float32)
-    my = pts[..., 1].reshape(nq * 4 * smax, -1).astype(np.float32)
-    # An edge at the image border has its profile cut (only the samples in reach count).
-    used = in_reach[:, None, None, :] & s_ok[:, None, :, None]
-    px, py = pts[..., 0], pts[..., 1]
-    outside = used & ((px < 0) | (py < 0) | (px > w - 1) | (py > h - 1))
-    border = outside.reshape(nq, -1).any(axis=1)
+    # An edge at the image border has its profile cut. The samples of a side span a
+    # parallelogram (along the side, across it): its four vertices bound them all.
+    s_last = s[np.arange(nq), n_s - 1]
+    along = np.stack([np.full(nq, 0.12), s_last], axis=1)  # (N, 2)
+    across = np.stack([-reach, -reach + step * (n_off - 1)], axis=1)  # (N, 2)
+    ends = (
+        c[:, :, None, None, :]
+        + along[:, None, :, None, None] * sides[:, :, None, None, :]
+        + across[:, None, None, :, None] * nrms[:, :, None, None, :]
+    ).reshape(nq, -1, 2)
+    border = (
+        (ends[..., 0].min(axis=1) < 0)
+        | (ends[..., 1].min(axis=1) < 0)
+        | (ends[..., 0].max(axis=1) > w - 1)
+        | (ends[..., 1].max(axis=1) > h - 1)
+    )
     # Only the part of the image under the samples is converted to float.
-    x0 = int(np.clip(np.floor(mx.min()) - 1, 0, w - 1))
-    y0 = int(np.clip(np.floor(my.min()) - 1, 0, h - 1))
-    x1 = int(np.clip(np.ceil(mx.max()) + 2, x0 + 1, w))
-    y1 = int(np.clip(np.ceil(my.max()) + 2, y0 + 1, h))
+    x0 = int(np.clip(np.floor(ends[..., 0].min()) - 1, 0, w - 1))
+    y0 = int(np.clip(np.floor(ends[..., 1].min()) - 1, 0, h - 1))
+    x1 = int(np.clip(np.ceil(ends[..., 0].max()) + 2, x0 + 1, w))
+    y1 = int(np.clip(np.ceil(ends[..., 1].max()) + 2, y0 + 1, h))
+    # The sample grid (N, 4, smax, omax) in float32, relative to the ROI: the big arrays
+    # of this function are this, the profiles and their cumulative sums.
+    off32 = offsets.astype(np.float32)[:, None, None, :]
+    base32 = (base - np.array([x0, y0], dtype=np.float64)).astype(np.float32)
+    nrm32 = nrms.astype(np.float32)
+    mx = base32[..., 0, None] + off32 * nrm32[:, :, None, None, 0]
+    my = base32[..., 1, None] + off32 * nrm32[:, :, None, None, 1]
     roi = np.asarray(gray[y0:y1, x0:x1], dtype=np.float32)
     prof = np.asarray(
-        cv2.remap(roi, mx - np.float32(x0), my - np.float32(y0), cv2.INTER_LINEAR), np.float64
+        cv2.remap(
+            roi, mx.reshape(nq * 4 * smax, -1), my.reshape(nq * 4 * smax, -1), cv2.INTER_LINEAR
+        ),
+        dtype=np.float32,
     ).reshape(nq, 4, smax, -1)
-    prof = np.where(in_reach[:, None, None, :], prof, 0.0)
-    # Dark and light levels: the mean of the first and last sixth of each quad's profile.
+    # Dark and light levels: the mean of the first and last sixth of each quad's profile;
+    # columns past a quad's own profile length are never summed.
     k = np.maximum(1, n_off // 6)
-    csum = np.concatenate([np.zeros((*prof.shape[:-1], 1)), np.cumsum(prof, axis=-1)], axis=-1)
-
+    csum = np.cumsum(prof, axis=-1, dtype=np.float64)
     quad_index = np.arange(nq)
 
-    def at(a: FloatArray, i: NDArray[np.int64]) -> FloatArray:
+    def at(a: NDArray[np.floating], i: NDArray[np.int64]) -> FloatArray:
         # a[q, side, sample, i[q]] for every quad q.
-        return np.asarray(a[quad_index, :, :, i])
+        return np.asarray(a[quad_index, :, :, i], dtype=np.float64)
 
     kq = k[:, None, None].astype(np.float64)
-    dark = at(csum, k) / kq
-    light = (at(csum, n_off) - at(csum, n_off - k)) / kq
+    total = at(csum, n_off - 1)
+    dark = at(csum, k - 1) / kq
+    light = (total - at(csum, n_off - 1 - k)) / kq
     contrast = light - dark
     ok = (contrast > min_contrast) & s_ok[:, None, :]
-    norm = (prof - dark[..., None]) / np.where(ok, contrast, 1.0)[..., None]
-    norm = np.where(in_reach[:, None, None, :], norm, 0.0)
+    scale = 1.0 / np.where(ok, contrast, 1.0)
     # Edge position by the area method: for a monotone step of any symmetric blur (and for
     # a pixel-area-sampled step under linear interpolation) the edge sits at ``t_end -
-    # integral of the normalised profile``. Unlike a half-level crossing it has no bias
-    # depending on where the edge falls between pixel centres.
-    area = (norm.sum(axis=-1) - 0.5 * (norm[..., 0] + at(norm, n_off - 1))) * step
+    # integral of the normalised profile`` (trapezoid rule, from the cumulative sums).
+    # Unlike a half-level crossing it has no bias depending on where the edge falls
+    # between pixel centres.
+    first = (at(prof, np.zeros(nq, np.int64)) - dark) * scale
+    last = (at(prof, n_off - 1) - dark) * scale
+    n_q = n_off[:, None, None].astype(np.float64)
+    area = ((total - n_q * dark) * scale - 0.5 * (first + last)) * step
     t_end = (-reach + step * (n_off - 1))[:, None, None]
     t = t_end - area  # (N, 4, smax)
     reach = reach[:, None, None]
