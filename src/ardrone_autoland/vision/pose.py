@@ -423,17 +423,18 @@ def position_sigma_m(
     r0 = np.asarray(r_world_cam, dtype=np.float64)
     c0 = np.asarray(position_m, dtype=np.float64).reshape(3)
     axes = [np.array([0.0, 0.0, 1.0])] if attitude_fixed else list(np.eye(3))
-    base = project_points(obj, camera, r0, c0).ravel()
     step = 1e-6
-    cols = []
-    for i in range(3):
-        dc = np.zeros(3)
-        dc[i] = step
-        cols.append((project_points(obj, camera, r0, c0 + dc).ravel() - base) / step)
-    for axis in axes:
-        # A small rotation of the camera about a world axis (yaw: about the marker's z).
-        dr, _ = cv2.Rodrigues(axis * step)
-        cols.append((project_points(obj, camera, dr @ r0, c0).ravel() - base) / step)
+    # Every perturbed pose's points in its camera frame, projected in one OpenCV call:
+    # the pose itself, the position moved along x, y, z, and the camera turned about each
+    # solved world axis (yaw: about the marker's z).
+    rotations = [r0] * 4 + [np.asarray(cv2.Rodrigues(a * step)[0]) @ r0 for a in axes]
+    centres = [c0] + [c0 + step * e for e in np.eye(3)] + [c0] * len(axes)
+    cam_pts = np.concatenate([(obj - c) @ r for r, c in zip(rotations, centres, strict=True)])
+    proj, _ = cv2.projectPoints(
+        cam_pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.matrix, camera.dist_coeffs
+    )
+    flat = np.asarray(proj, dtype=np.float64).reshape(len(rotations), -1)
+    cols = list((flat[1:] - flat[0]) / step)
     noise = np.broadcast_to(np.asarray(corner_noise_px, dtype=np.float64), (len(obj),))
     if not np.all(noise > 0.0):
         raise ValueError("corner_noise_px must be positive")
