@@ -255,7 +255,7 @@ def random_poses(src: Source, n: int, n_empty: int, rng: np.random.Generator) ->
     res: dict[str, list[float]] = {
         k: [] for k in ("pos_free", "yaw_free", "pos_att", "yaw_att", "z_free", "z_att")
     }
-    detected = wrong_id = unreliable = 0
+    detected = wrong_id = unreliable = ambiguous = 0
     for _ in range(n):
         while True:
             z = rng.uniform(0.5, 1.6)
@@ -277,6 +277,7 @@ def random_poses(src: Source, n: int, n_empty: int, rng: np.random.Generator) ->
             wrong_id += 1
         o, f = found[0], fixed[0]
         unreliable += not f.reliable
+        ambiguous += o.ambiguous
         res["pos_free"].append(float(np.linalg.norm(np.subtract(o.camera_position_m, pos))))
         res["pos_att"].append(float(np.linalg.norm(np.subtract(f.camera_position_m, pos))))
         res["z_free"].append(abs(o.camera_position_m[2] - pos[2]))
@@ -294,7 +295,8 @@ def random_poses(src: Source, n: int, n_empty: int, rng: np.random.Generator) ->
         f"marker fully in view"
     )
     print(
-        f"detected {detected}/{n}, wrong id {wrong_id}, flagged unreliable {unreliable}; "
+        f"detected {detected}/{n}, wrong id {wrong_id}, flagged unreliable {unreliable} "
+        f"(attitude given); without a prior, reported ambiguous {ambiguous}; "
         f"detections in {n_empty} images without a marker: {false_pos}"
     )
     print(f"| {'error':<32} |    p50 |    p95 |    p99 |    max |")
@@ -457,6 +459,79 @@ def pad_coverage(seed: int) -> None:
         print(f"| {name} | " + " | ".join(cells) + " |")
 
 
+def real_aruco(folder: str) -> None:
+    """OpenCV's ChArUco tutorial photos: marker poses against the chessboard-corner pose."""
+    from pathlib import Path
+
+    from ardrone_autoland.vision import load_camera
+    from ardrone_autoland.vision.boardcheck import (
+        charuco_board_pose,
+        check_markers,
+        marker_attitude_rad,
+        marker_pose_from_board,
+    )
+    from ardrone_autoland.vision.markers import MarkerObservation
+    from ardrone_autoland.vision.pose import pose_from_rvec_tvec
+
+    root = Path(folder)
+    cam = load_camera(root / "tutorial_camera_charuco.yml")
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)
+    board = cv2.aruco.CharucoBoard((5, 7), 0.04, 0.02, d)
+    plain = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters())
+    rows: dict[str, list[Any]] = {}
+    fallback: dict[str, int] = {}
+    for name in ("img_00.jpg", "img_01.jpg"):
+        img = cv2.imread(str(root / name))
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        pose = charuco_board_pose(gray, cam, board)
+        assert pose is not None
+        tilt = marker_attitude_rad(marker_pose_from_board(board, pose, 0, 0.02)[0])
+        # Plain OpenCV: ArucoDetector + solvePnP(IPPE_SQUARE), as the issue measured it.
+        corners, ids, _ = plain.detectMarkers(gray)
+        plain_obs = []
+        for c, i in zip(corners, np.asarray(ids).ravel(), strict=True):
+            _ok, rvec, tvec = cv2.solvePnP(
+                marker_object_points(0.02),
+                c.reshape(4, 2).astype(np.float64),
+                cam.matrix,
+                cam.dist_coeffs,
+                flags=cv2.SOLVEPNP_IPPE_SQUARE,
+            )
+            r, pos = pose_from_rvec_tvec(rvec, tvec)
+            plain_obs.append(
+                MarkerObservation(
+                    int(i), c.reshape(4, 2), tuple(pos), 0, 0, 0, 0, 0, 1, r_world_cam=r
+                )
+            )
+        det = MarkerDetector(cam, marker_size_m=0.02, dictionary="DICT_6X6_250")
+        seeded = MarkerDetector(cam, marker_size_m=0.02, dictionary="DICT_6X6_250")
+        seeded.detect(img, attitude_rad=(tilt[0] + math.radians(2), tilt[1] - math.radians(2.2)))
+        runs = {
+            "plain ArucoDetector + IPPE_SQUARE": plain_obs,
+            "MarkerDetector, no prior": det.detect(img),
+            "MarkerDetector, board tilt as attitude": MarkerDetector(
+                cam, marker_size_m=0.02, dictionary="DICT_6X6_250"
+            ).detect(img, attitude_rad=tilt),
+            "MarkerDetector, previous pose (3 deg off)": seeded.detect(img),
+        }
+        for key, obs in runs.items():
+            rows.setdefault(key, []).extend(check_markers(obs, board, pose, 0.02))
+        for k, v in det.refinement_counts.items():
+            fallback[k] = fallback.get(k, 0) + v
+    print(
+        "\nreal photos (real-aruco/img_00, img_01: 34 markers of 19-32 px, board tilted 21-25 deg)"
+    )
+    print("| pipeline | flipped, unreported | reported ambiguous | centre error p50/p95/max mm |")
+    print("|---|---:|---:|---:|")
+    for key, checks in rows.items():
+        e = np.array([c.centre_error_m for c in checks]) * 1000
+        bad = sum(not c.right_or_reported for c in checks)
+        amb = sum(c.ambiguous for c in checks)
+        p50, p95 = np.percentile(e, (50, 95))
+        print(f"| {key} | {bad} / {len(checks)} | {amb} | {p50:.2f} / {p95:.2f} / {e.max():.2f} |")
+    print(f"edge refinement: {fallback} (the rest fell back to cornerSubPix)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--renderer", choices=["sim", "own"], default="sim")
@@ -469,7 +544,15 @@ def main() -> int:
     ap.add_argument(
         "--pad-coverage", action="store_true", help="only the landing pad's low-height coverage"
     )
+    ap.add_argument(
+        "--real-aruco",
+        metavar="DIR",
+        help="only the real photos: ../shared/fixtures/real-aruco (see its README)",
+    )
     args = ap.parse_args()
+    if args.real_aruco:
+        real_aruco(args.real_aruco)
+        return 0
     rng = np.random.default_rng(args.seed)
     try:
         src = Source(args.renderer, args.seed)

@@ -95,7 +95,8 @@ def refine_quads_from_edges(
     if nq == 0:
         return c.copy(), why
     h, w = gray.shape[:2]
-    sides = np.roll(c, -1, axis=1) - c  # side i runs from corner i to corner i+1
+    nxt, prev = [1, 2, 3, 0], [3, 0, 1, 2]
+    sides = c[:, nxt] - c  # side i runs from corner i to corner i+1
     lengths = np.hypot(sides[..., 0], sides[..., 1])  # (N, 4)
     min_len = lengths.min(axis=1)
     short = min_len < 8.0
@@ -156,29 +157,30 @@ def refine_quads_from_edges(
         dtype=np.float32,
     ).reshape(nq, 4, smax, -1)
     # Dark and light levels: the mean of the first and last sixth of each quad's profile;
-    # columns past a quad's own profile length are never summed.
+    # columns past a quad's own profile length are never summed. Every sum needed (all
+    # columns, the first and last sixth, the two end columns) is one batched product.
     k = np.maximum(1, n_off // 6)
-    csum = np.cumsum(prof, axis=-1, dtype=np.float64)
-    quad_index = np.arange(nq)
-
-    def at(a: NDArray[np.floating], i: NDArray[np.int64]) -> FloatArray:
-        # a[q, side, sample, i[q]] for every quad q.
-        return np.asarray(a[quad_index, :, :, i], dtype=np.float64)
-
+    nk, nn = k[:, None], n_off[:, None]
+    pick = np.stack(
+        [col < nn, col < nk, (col >= nn - nk) & (col < nn), (col == 0) & (nn > 0), col == nn - 1],
+        axis=-1,
+    ).astype(np.float32)  # (N, omax, 5)
+    # einsum, not @: numpy hands @ to a multi-threaded BLAS, slower for these sizes.
+    sums = np.einsum("nso,nok->nsk", prof.reshape(nq, 4 * smax, -1), pick)
+    sums = np.asarray(sums, np.float64).reshape(nq, 4, smax, 5)
     kq = k[:, None, None].astype(np.float64)
-    total = at(csum, n_off - 1)
-    dark = at(csum, k - 1) / kq
-    light = (total - at(csum, n_off - 1 - k)) / kq
+    total = sums[..., 0]
+    dark = sums[..., 1] / kq
+    light = sums[..., 2] / kq
     contrast = light - dark
     ok = (contrast > min_contrast) & s_ok[:, None, :]
     scale = 1.0 / np.where(ok, contrast, 1.0)
     # Edge position by the area method: for a monotone step of any symmetric blur (and for
     # a pixel-area-sampled step under linear interpolation) the edge sits at ``t_end -
-    # integral of the normalised profile`` (trapezoid rule, from the cumulative sums).
-    # Unlike a half-level crossing it has no bias depending on where the edge falls
-    # between pixel centres.
-    first = (at(prof, np.zeros(nq, np.int64)) - dark) * scale
-    last = (at(prof, n_off - 1) - dark) * scale
+    # integral of the normalised profile`` (trapezoid rule). Unlike a half-level crossing
+    # it has no bias depending on where the edge falls between pixel centres.
+    first = (sums[..., 3] - dark) * scale
+    last = (sums[..., 4] - dark) * scale
     n_q = n_off[:, None, None].astype(np.float64)
     area = ((total - n_q * dark) * scale - 0.5 * (first + last)) * step
     t_end = (-reach + step * (n_off - 1))[:, None, None]
@@ -202,7 +204,7 @@ def refine_quads_from_edges(
     wgt2 = np.where(refit[..., None], keep.astype(np.float64), wgt)
     mean, d = _fit_lines(e, wgt2)
     # Corner i is where side i-1 (ending at it) meets side i (starting at it).
-    p1, d1 = np.roll(mean, 1, axis=1), np.roll(d, 1, axis=1)
+    p1, d1 = mean[:, prev], d[:, prev]
     p2, d2 = mean, d
     det = d1[..., 0] * (-d2[..., 1]) - (-d2[..., 0]) * d1[..., 1]
     parallel = np.asarray((np.abs(det) < 1e-6).any(axis=1), dtype=bool)

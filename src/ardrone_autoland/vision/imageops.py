@@ -31,7 +31,9 @@ def to_gray(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
 def polygon_area_px(points: FloatArray) -> float:
     """Area of a simple polygon (Nx2, in order) by the shoelace formula."""
     x, y = points[:, 0], points[:, 1]
-    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    # The shoelace sum without np.roll (called for every marker, several times a frame).
+    inner = float(x[:-1] @ y[1:] - y[:-1] @ x[1:])
+    return 0.5 * abs(inner + float(x[-1] * y[0] - y[-1] * x[0]))
 
 
 def polygon_size_px(points: FloatArray) -> float:

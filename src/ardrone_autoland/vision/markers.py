@@ -428,7 +428,7 @@ class MarkerDetector:
         """
         gray = to_gray(image)
         best = self._quads(gray, self._aruco_fast) if self._aruco_fast is not None else {}
-        if not self._wanted(best):
+        if not self._wanted(best, gray.shape):
             if self._aruco_fast is not None:
                 self.full_pass_frames += 1
             best = self._quads(gray, self._aruco)
@@ -471,16 +471,46 @@ class MarkerDetector:
                 best[key] = quad
         return best
 
-    def _wanted(self, found: dict[int, FloatArray]) -> bool:
+    def _wanted(self, found: dict[int, FloatArray], shape: tuple[int, ...]) -> bool:
         # Whether the fast pass found what detect() would use; if not, the full pass runs,
         # so a frame the fast pass misses costs 1.3x, never a lost marker.
         if self.pad is not None:
-            # The main marker: a fast pass that finds a few small ones may have missed
-            # others, and one small marker alone rarely gives a pose good to 1 cm.
-            return self.pad.main.marker_id in found
+            return self._pad_found(found, shape)
         if self.marker_id is not None:
             return self.marker_id in found
         return bool(found)
+
+    def _pad_found(self, found: dict[int, FloatArray], shape: tuple[int, ...]) -> bool:
+        """Whether the fast pass found enough of the pad: its main marker, or four small
+        ones while the main marker is not wholly in the image.
+
+        One or two small ones far away (14 px at 1 m) may come with others the fast pass
+        missed, and so few rarely give a pose good to 1 cm. Below 0.3 m, where the main
+        marker no longer fits a 640x360 image, the ring markers are 55-70 px and the fast
+        pass finds them. Where the small ones place the main marker inside the image (a
+        homography of the pad plane), it should have been found: the full pass looks.
+        """
+        assert self.pad is not None
+        if self.pad.main.marker_id in found:
+            return True
+        small = [(k, q) for k, q in found.items() if self.pad.marker(k) is not None]
+        if len(small) < 4:
+            return False
+        src = []
+        for k, _ in small:
+            pm = self.pad.marker(k)
+            assert pm is not None
+            src.append(marker_object_points(pm.size_m, pm.center_xy_m)[:, :2])
+        dst = np.vstack([q for _, q in small])
+        hom, _ = cv2.findHomography(np.vstack(src), dst)
+        if hom is None:
+            return False
+        main = self.pad.main
+        outline = marker_object_points(main.size_m, main.center_xy_m)[:, :2].reshape(-1, 1, 2)
+        px = cv2.perspectiveTransform(outline, hom).reshape(-1, 2)
+        h, w = shape[:2]
+        inside = bool(np.all((px >= 2) & (px <= np.array([w - 3, h - 3]))))
+        return not inside
 
     def _subpix(self, gray: NDArray[np.uint8], quad: FloatArray) -> FloatArray:
         # What ArUco's CORNER_REFINE_SUBPIX does: cornerSubPix with a window of at most
