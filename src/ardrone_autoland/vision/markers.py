@@ -426,12 +426,25 @@ class MarkerDetector:
         CORNER_REFINE_SUBPIX would. Detection is a fast pass with one threshold window,
         then OpenCV's full three-window pass if the fast one found nothing wanted.
         """
+        return self._corners(image, camera, pad_only=False)
+
+    def _corners(
+        self, image: NDArray[np.uint8], camera: CameraModel | None, *, pad_only: bool
+    ) -> list[tuple[int, FloatArray]]:
+        # pad_only: only the markers _detect_pad will use are refined (at 0.5-1.2 m the
+        # ring's 14-28 px markers are left out beside the main marker: refining them was
+        # most of a pad frame's time).
         gray = to_gray(image)
         best = self._quads(gray, self._aruco_fast) if self._aruco_fast is not None else {}
         if not self._wanted(best, gray.shape):
             if self._aruco_fast is not None:
                 self.full_pass_frames += 1
             best = self._quads(gray, self._aruco)
+        if pad_only and self.pad is not None:
+            pad = self.pad
+            ids = [k for k in best if pad.marker(k) is not None]
+            used = self._pad_keep(ids, [polygon_size_px(best[k]) for k in ids])
+            best = {k: best[k] for k, u in zip(ids, used, strict=True) if u}
         if not best or self.corner_refinement != "edges":
             return list(best.items())
         cam = camera if camera is not None else self._camera_for(image)
@@ -533,7 +546,7 @@ class MarkerDetector:
         """
         self._frame += 1
         camera = self._camera_for(image)
-        found = self.detect_corners(image, camera)
+        found = self._corners(image, camera, pad_only=self.pad is not None)
         if self.pad is not None:
             obs = self._detect_pad(found, camera, image.shape, attitude_rad)
             return [] if obs is None else [obs]
@@ -680,17 +693,8 @@ class MarkerDetector:
             ids.append(marker_id)
         if not ids:
             return None
-        # Far away, the small markers' corners are a few pixels apart and only add noise
-        # (measured: 1 m over the default pad, 0.5 mm worse with them): use markers of at
-        # least 1.5 x min_size_px, or the largest one if none is that big.
         sizes = [polygon_size_px(c) for c in imgs]
-        big_enough = 1.5 * self.min_size_px
-        keep = [i for i, sz in enumerate(sizes) if sz >= big_enough or sz == max(sizes)]
-        if self.pad.main.marker_id not in ids:
-            # Without the main marker, the small ones' spread is what fixes the scale and
-            # the tilt: at 1 m four 14 px markers give the height to 1 mm with the
-            # attitude, the largest alone to 1.5-2 cm (rendered views, main marker hidden).
-            keep = list(range(len(ids)))
+        keep = [i for i, u in enumerate(self._pad_keep(ids, sizes)) if u]
         objs = [objs[i] for i in keep]
         imgs = [imgs[i] for i in keep]
         ids = [ids[i] for i in keep]
@@ -772,6 +776,22 @@ class MarkerDetector:
             position_error_m=bound,
             choice=choice,
         )
+
+    def _pad_keep(self, ids: Sequence[int], sizes: Sequence[float]) -> list[bool]:
+        """Which of a pad's markers the pose uses."""
+        assert self.pad is not None
+        if not ids:
+            return []
+        if self.pad.main.marker_id not in ids:
+            # Without the main marker, the small ones' spread is what fixes the scale and
+            # the tilt: at 1 m four 14 px markers give the height to 1 mm with the
+            # attitude, the largest alone to 1.5-2 cm (rendered views, main marker hidden).
+            return [True] * len(ids)
+        # Far away, the small markers' corners are a few pixels apart and only add noise
+        # (measured: 1 m over the default pad, 0.5 mm worse with them): use markers of at
+        # least 1.5 x min_size_px, or the largest one if none is that big.
+        big_enough = 1.5 * self.min_size_px
+        return [sz >= big_enough or sz == max(sizes) for sz in sizes]
 
     def _position_error_m(
         self,
