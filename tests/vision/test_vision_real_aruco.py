@@ -164,3 +164,19 @@ def test_resolve_pose_order_of_trust() -> None:
     # Two refinements that met: one pose, nothing ambiguous.
     choice = resolve_pose([level, _pose(1.2, 0.1)])
     assert choice is not None and choice.resolved_by == "same" and choice.alternative is None
+
+
+def test_an_ambiguous_observation_survives_the_flight_log(setup: Setup) -> None:
+    import json
+
+    from ardrone_autoland.recorder import from_jsonable, to_jsonable
+    from ardrone_autoland.vision import MarkerObservation
+
+    cam, _board, shots = setup
+    obs = [o for o in _detector(cam).detect(shots[1][0]) if o.ambiguous]
+    assert obs
+    back = from_jsonable(MarkerObservation, json.loads(json.dumps(to_jsonable(obs[0]))))
+    assert back.ambiguous and back.alternative_position_m == obs[0].alternative_position_m
+    assert back.ambiguity_m == pytest.approx(obs[0].ambiguity_m)
+    assert back.alternative_r_world_cam is not None
+    np.testing.assert_allclose(back.alternative_r_world_cam, obs[0].alternative_r_world_cam)
