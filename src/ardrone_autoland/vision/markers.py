@@ -636,24 +636,15 @@ class MarkerDetector:
         reliable = err <= self.max_reprojection_error_px and size >= self.min_size_px
         c = pose.position_m
         alt = choice.alternative if choice is not None and choice.ambiguous else None
-        extra: dict[str, object] = {}
         if alt is not None:
             # Never at full weight: either solution may be the right one.
             reliable = False
             quality *= 0.25
-            a = alt.position_m
-            gap = float(np.linalg.norm(a - c))
+            gap = float(np.linalg.norm(alt.position_m - c))
             position_error_m = (
                 max(position_error_m, gap) if math.isfinite(position_error_m) else gap
             )
-            extra = {
-                "ambiguous": True,
-                "alternative_position_m": (float(a[0]), float(a[1]), float(a[2])),
-                "alternative_yaw_rad": float(alt.angles_rad[0]),
-                "alternative_reprojection_error_px": float(alt.reprojection_error_px),
-                "alternative_r_world_cam": alt.r_world_cam,
-            }
-        return MarkerObservation(
+        obs = MarkerObservation(
             marker_id=marker_id,
             corners_px=corners,
             camera_position_m=(float(c[0]), float(c[1]), float(c[2])),
@@ -668,7 +659,17 @@ class MarkerDetector:
             marker_ids=ids,
             attitude_fixed=attitude_rad is not None and self.method != "epnp",
             position_error_m=float(position_error_m),
-            **extra,  # type: ignore[arg-type]
+        )
+        if alt is None:
+            return obs
+        a = alt.position_m
+        return dataclasses.replace(
+            obs,
+            ambiguous=True,
+            alternative_position_m=(float(a[0]), float(a[1]), float(a[2])),
+            alternative_yaw_rad=float(alt.angles_rad[0]),
+            alternative_reprojection_error_px=float(alt.reprojection_error_px),
+            alternative_r_world_cam=alt.r_world_cam,
         )
 
     def _detect_pad(
