@@ -99,6 +99,22 @@ class Source:
             self._own_fx: Any = OwnEffects(blur_sigma_px=0.6, noise_sigma=2.0, h264=True)
             self._s = SyntheticCamera(CAM, marker_id=MARKER_ID, seed=seed)
 
+    def pad_views(self, n: int, rng: np.random.Generator) -> list[Image]:
+        """Views of the default landing pad (0.3-1.2 m, any yaw), through the same H.264."""
+        from ardrone_autoland.sim.render import Renderer
+        from ardrone_autoland.sim.scenario import Scenario
+
+        scenario = Scenario(marker_id=MARKER_ID, landing_pad=True)
+        renderer = Renderer(CAM, scenario.scene())
+        h264 = H264RoundTrip()
+        out = []
+        for _ in range(n):
+            z = rng.uniform(0.3, 1.2)
+            r = camera_rotation_world(rng.uniform(-math.pi, math.pi))
+            pos = (rng.uniform(-0.05, 0.05), rng.uniform(-0.03, 0.03), z)
+            out.append(h264(renderer.render(pos, r, effects=scenario.effects, rng=rng)))
+        return out
+
     def view(
         self, pos: tuple[float, float, float], r: NDArray[np.float64], *, marker: bool = True
     ) -> Image:
@@ -239,7 +255,7 @@ def random_poses(src: Source, n: int, n_empty: int, rng: np.random.Generator) ->
     res: dict[str, list[float]] = {
         k: [] for k in ("pos_free", "yaw_free", "pos_att", "yaw_att", "z_free", "z_att")
     }
-    detected = wrong_id = unreliable = 0
+    detected = wrong_id = unreliable = ambiguous = 0
     for _ in range(n):
         while True:
             z = rng.uniform(0.5, 1.6)
@@ -261,6 +277,7 @@ def random_poses(src: Source, n: int, n_empty: int, rng: np.random.Generator) ->
             wrong_id += 1
         o, f = found[0], fixed[0]
         unreliable += not f.reliable
+        ambiguous += o.ambiguous
         res["pos_free"].append(float(np.linalg.norm(np.subtract(o.camera_position_m, pos))))
         res["pos_att"].append(float(np.linalg.norm(np.subtract(f.camera_position_m, pos))))
         res["z_free"].append(abs(o.camera_position_m[2] - pos[2]))
@@ -278,7 +295,8 @@ def random_poses(src: Source, n: int, n_empty: int, rng: np.random.Generator) ->
         f"marker fully in view"
     )
     print(
-        f"detected {detected}/{n}, wrong id {wrong_id}, flagged unreliable {unreliable}; "
+        f"detected {detected}/{n}, wrong id {wrong_id}, flagged unreliable {unreliable} "
+        f"(attitude given); without a prior, reported ambiguous {ambiguous}; "
         f"detections in {n_empty} images without a marker: {false_pos}"
     )
     print(f"| {'error':<32} |    p50 |    p95 |    p99 |    max |")
@@ -309,12 +327,16 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
         r = camera_rotation_world(rng.uniform(-math.pi, math.pi))
         images.append(src.view((rng.uniform(-0.1, 0.1), rng.uniform(-0.05, 0.05), z), r))
     grays = [cv2.cvtColor(i, cv2.COLOR_BGR2GRAY) for i in images]
+    pad_images = src.pad_views(frames, rng)
+    pad_grays = [cv2.cvtColor(i, cv2.COLOR_BGR2GRAY) for i in pad_images]
     plain = cv2.aruco.ArucoDetector(
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL),
         cv2.aruco.DetectorParameters(),
     )
     det = MarkerDetector(CAM)
     subpix = MarkerDetector(CAM, corner_refinement="subpix")
+    full = MarkerDetector(CAM, fast_threshold_window_px=0)
+    pad = MarkerDetector(CAM, pad=LandingPad.default())
 
     def once(fn: Callable[[int], object]) -> float:
         start = time.perf_counter()
@@ -329,6 +351,13 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
         (
             "MarkerDetector.detect, attitude given",
             lambda i: det.detect(images[i], attitude_rad=(0.0, 0.0)),
+        ),
+        ("MarkerDetector.detect, full pass only", lambda i: full.detect(images[i])),
+        ("pad: plain detectMarkers (gray)", lambda i: plain.detectMarkers(pad_grays[i])),
+        ("pad: MarkerDetector.detect (pad)", lambda i: pad.detect(pad_images[i])),
+        (
+            "pad: MarkerDetector.detect (pad), attitude",
+            lambda i: pad.detect(pad_images[i], attitude_rad=(0.0, 0.0)),
         ),
     ]
     for _name, fn in pipelines:  # warm-up: first-call allocations, caches
@@ -357,6 +386,25 @@ def timing(src: Source, repeats: int, frames: int, rng: np.random.Generator) -> 
             f"| {name:<44} | {1000 * t:8.3f} | {1000 * min(times[name]):6.3f} | "
             f"{1 / t:8.0f} | {statistics.median(ratios[name]):10.2f} |"
         )
+    single = statistics.median(
+        t / b
+        for t, b in zip(
+            times["MarkerDetector.detect (BGR in)"], times[pipelines[0][0]], strict=True
+        )
+    )
+    pad_ratio = statistics.median(
+        t / b
+        for t, b in zip(
+            times["pad: MarkerDetector.detect (pad)"],
+            times["MarkerDetector.detect (BGR in)"],
+            strict=True,
+        )
+    )
+    print(
+        f"pad detect / single-marker detect (same runs): {pad_ratio:.2f}; single-marker "
+        f"detect / plain detectMarkers: {single:.2f}; fast pass missed what was wanted in "
+        f"{det.full_pass_frames} of {det._frame} single-marker frames"
+    )
     print("paper: 24 frames/s")
 
 
@@ -411,6 +459,79 @@ def pad_coverage(seed: int) -> None:
         print(f"| {name} | " + " | ".join(cells) + " |")
 
 
+def real_aruco(folder: str) -> None:
+    """OpenCV's ChArUco tutorial photos: marker poses against the chessboard-corner pose."""
+    from pathlib import Path
+
+    from ardrone_autoland.vision import load_camera
+    from ardrone_autoland.vision.boardcheck import (
+        charuco_board_pose,
+        check_markers,
+        marker_attitude_rad,
+        marker_pose_from_board,
+    )
+    from ardrone_autoland.vision.markers import MarkerObservation
+    from ardrone_autoland.vision.pose import pose_from_rvec_tvec
+
+    root = Path(folder)
+    cam = load_camera(root / "tutorial_camera_charuco.yml")
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)
+    board = cv2.aruco.CharucoBoard((5, 7), 0.04, 0.02, d)
+    plain = cv2.aruco.ArucoDetector(d, cv2.aruco.DetectorParameters())
+    rows: dict[str, list[Any]] = {}
+    fallback: dict[str, int] = {}
+    for name in ("img_00.jpg", "img_01.jpg"):
+        img = cv2.imread(str(root / name))
+        gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        pose = charuco_board_pose(gray, cam, board)
+        assert pose is not None
+        tilt = marker_attitude_rad(marker_pose_from_board(board, pose, 0, 0.02)[0])
+        # Plain OpenCV: ArucoDetector + solvePnP(IPPE_SQUARE), as the issue measured it.
+        corners, ids, _ = plain.detectMarkers(gray)
+        plain_obs = []
+        for c, i in zip(corners, np.asarray(ids).ravel(), strict=True):
+            _ok, rvec, tvec = cv2.solvePnP(
+                marker_object_points(0.02),
+                c.reshape(4, 2).astype(np.float64),
+                cam.matrix,
+                cam.dist_coeffs,
+                flags=cv2.SOLVEPNP_IPPE_SQUARE,
+            )
+            r, pos = pose_from_rvec_tvec(rvec, tvec)
+            plain_obs.append(
+                MarkerObservation(
+                    int(i), c.reshape(4, 2), tuple(pos), 0, 0, 0, 0, 0, 1, r_world_cam=r
+                )
+            )
+        det = MarkerDetector(cam, marker_size_m=0.02, dictionary="DICT_6X6_250")
+        seeded = MarkerDetector(cam, marker_size_m=0.02, dictionary="DICT_6X6_250")
+        seeded.detect(img, attitude_rad=(tilt[0] + math.radians(2), tilt[1] - math.radians(2.2)))
+        runs = {
+            "plain ArucoDetector + IPPE_SQUARE": plain_obs,
+            "MarkerDetector, no prior": det.detect(img),
+            "MarkerDetector, board tilt as attitude": MarkerDetector(
+                cam, marker_size_m=0.02, dictionary="DICT_6X6_250"
+            ).detect(img, attitude_rad=tilt),
+            "MarkerDetector, previous pose (3 deg off)": seeded.detect(img),
+        }
+        for key, obs in runs.items():
+            rows.setdefault(key, []).extend(check_markers(obs, board, pose, 0.02))
+        for k, v in det.refinement_counts.items():
+            fallback[k] = fallback.get(k, 0) + v
+    print(
+        "\nreal photos (real-aruco/img_00, img_01: 34 markers of 19-32 px, board tilted 21-25 deg)"
+    )
+    print("| pipeline | flipped, unreported | reported ambiguous | centre error p50/p95/max mm |")
+    print("|---|---:|---:|---:|")
+    for key, checks in rows.items():
+        e = np.array([c.centre_error_m for c in checks]) * 1000
+        bad = sum(not c.right_or_reported for c in checks)
+        amb = sum(c.ambiguous for c in checks)
+        p50, p95 = np.percentile(e, (50, 95))
+        print(f"| {key} | {bad} / {len(checks)} | {amb} | {p50:.2f} / {p95:.2f} / {e.max():.2f} |")
+    print(f"edge refinement: {fallback} (the rest fell back to cornerSubPix)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--renderer", choices=["sim", "own"], default="sim")
@@ -423,7 +544,15 @@ def main() -> int:
     ap.add_argument(
         "--pad-coverage", action="store_true", help="only the landing pad's low-height coverage"
     )
+    ap.add_argument(
+        "--real-aruco",
+        metavar="DIR",
+        help="only the real photos: ../shared/fixtures/real-aruco (see its README)",
+    )
     args = ap.parse_args()
+    if args.real_aruco:
+        real_aruco(args.real_aruco)
+        return 0
     rng = np.random.default_rng(args.seed)
     try:
         src = Source(args.renderer, args.seed)

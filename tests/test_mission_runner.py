@@ -299,3 +299,26 @@ async def test_airborne_stays_true_when_the_landing_is_not_confirmed() -> None:
     result = await _with_drone(Scenario(start_airborne=True), body)
     assert result.flew and result.airborne
     assert not result.landed and "did not report landed" in result.reason
+
+
+def test_an_ambiguous_fix_is_recorded_but_never_fused() -> None:
+    """Two planar poses fit equally well (no prior): the core steers on neither."""
+    observations = _decoy_observations()
+    marker = next(o for o in observations if o.marker_id == 0)
+    ambiguous = dataclasses.replace(marker, ambiguous=True)
+    core = _flying(config_from_dict({"mission": {"target_m": [0.0, 0.0]}}), psi_rad=0.4)
+    frame = FrameInfo(9, 101.0, 1000, 640, 360)
+    request = core.on_frame(frame, 101.0)
+    assert request is not None
+    before = core.pilot
+    assert core.on_detections(request, [ambiguous], 101.03) is ambiguous  # recorded as seen
+    assert core.pilot is not None and before is not None
+    assert core.pilot.frames_with_marker == before.frames_with_marker  # but not fused
+    assert core.ambiguous_skipped == 1
+    events = [r.fields.get("event") for r in core.take_records() if r.kind == "event"]
+    assert "ambiguous_fix_skipped" in events
+    # The same pose without the flag is fused.
+    request = core.on_frame(FrameInfo(10, 101.04, 1033, 640, 360), 101.04)
+    assert request is not None
+    core.on_detections(request, [marker], 101.07)
+    assert core.pilot.frames_with_marker == before.frames_with_marker + 1

@@ -121,7 +121,11 @@ class MarkerConfig:
     marker_size_m: float = setting(
         0.13, "Side of the black square, metres (the paper's marker: 13 cm)."
     )
-    dictionary: str = setting("ARUCO_ORIGINAL", "OpenCV predefined dictionary name.")
+    dictionary: str = setting(
+        "ARUCO_ORIGINAL",
+        "OpenCV predefined dictionary name (ARUCO_ORIGINAL, 4X4_50, APRILTAG_36h11, ...) or\n"
+        "the path of an OpenCV dictionary YAML file (nmarkers, markersize, marker_0, ...).",
+    )
     min_quality: float = setting(
         0.0, "Detections of a lower quality (0..1: partly hidden, blurred) are not fused."
     )
@@ -191,6 +195,19 @@ class VisionConfig:
     )
     pad_accuracy_m: float = setting(
         0.01, "A pad pose on the small markers alone must be this good (3 sigma) to count."
+    )
+    fast_threshold_window_px: int = setting(
+        7,
+        "The first, fast detection pass thresholds with this one window (odd, px); the full\n"
+        "multi-window pass runs only when it finds nothing wanted. 0 = always the full pass.",
+    )
+    ambiguity_ratio: float = setting(
+        4.0,
+        "Without a prior, a planar pose is chosen only when the other IPPE solution\n"
+        "reprojects this many times worse; else the fix is reported ambiguous.",
+    )
+    prior_max_age_frames: int = setting(
+        15, "The previous pose of a marker resolves the planar ambiguity for this many frames."
     )
 
 
@@ -550,11 +567,8 @@ def _relations(config: LandingConfig) -> Iterator[tuple[str, str]]:
 
 def _marker_problems(marker: MarkerConfig) -> Iterator[tuple[str, str]]:
     known = _dictionary_size(marker.dictionary)
-    if known is None:
-        yield (
-            "marker.dictionary",
-            f"unknown ArUco dictionary {marker.dictionary!r}; known: {', '.join(_dictionaries())}",
-        )
+    if isinstance(known, str):
+        yield "marker.dictionary", known
         return
     if not -1 <= marker.marker_id < known:
         yield (
@@ -564,20 +578,14 @@ def _marker_problems(marker: MarkerConfig) -> Iterator[tuple[str, str]]:
 
 
 @functools.cache
-def _dictionary_size(name: str) -> int | None:
-    """Markers in an OpenCV predefined dictionary, or None for an unknown name."""
-    from ardrone_autoland.vision.markers import aruco_dictionary
+def _dictionary_size(name: str) -> int | str:
+    """Markers in a dictionary (a predefined name or a YAML file), or why it is none."""
+    from ardrone_autoland.vision.dictionaries import aruco_dictionary
 
     try:
         return int(aruco_dictionary(name).bytesList.shape[0])
-    except ValueError:
-        return None
-
-
-def _dictionaries() -> list[str]:
-    import cv2
-
-    return sorted(n[5:] for n in dir(cv2.aruco) if n.startswith("DICT_") and n == n.upper())
+    except ValueError as exc:
+        return str(exc)
 
 
 # ---------------------------------------------------------------------------- reading

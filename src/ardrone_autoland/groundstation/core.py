@@ -230,6 +230,7 @@ class GroundStation:
         self.last_observation: MarkerObservation | None = None
         self.last_observation_s = -math.inf
         self.frames = 0
+        self.ambiguous_skipped = 0
         self.detections = 0
         self.navdata_samples = 0
         self.ticks = 0
@@ -521,8 +522,16 @@ class GroundStation:
             latency_s=now_s - request.capture_s,
             observation=observation,
         )
+        fused = observation
+        if observation is not None and getattr(observation, "ambiguous", False):
+            # Either of two planar poses (no prior told them apart): a fix centimetres
+            # off at full weight would pull the filter there. Recorded, not fused.
+            fused = None
+            self.ambiguous_skipped += 1
+            if self.ambiguous_skipped == 1:
+                self._event("ambiguous_fix_skipped", now_s, marker_id=int(observation.marker_id))
         self.pilot = pilot_mod.observe_marker(
-            self.pilot, observation, request.capture_s, self.pilot_config
+            self.pilot, fused, request.capture_s, self.pilot_config
         )
         self._tick_due = True
         return observation
