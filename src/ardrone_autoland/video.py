@@ -15,17 +15,15 @@ from __future__ import annotations
 import av
 import av.video.codeccontext
 import numpy as np
-import numpy.typing as npt
 import structlog
 
 from ardrone_autoland.errors import VideoDecodeError
+from ardrone_autoland.images import Image
 from ardrone_autoland.protocol.pave import CODEC_H264, PaveFrame
 
 __all__ = ["H264Decoder", "Image"]
 
 log = structlog.get_logger(__name__)
-
-Image = npt.NDArray[np.uint8]
 
 
 class H264Decoder:

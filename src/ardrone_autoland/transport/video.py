@@ -17,11 +17,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import numpy as np
-import numpy.typing as npt
 import structlog
 
 from ardrone_autoland.clock import monotonic_s
+from ardrone_autoland.images import Image
 from ardrone_autoland.protocol import at as at_codec
 from ardrone_autoland.protocol.pave import PaveFrame, PaveFramer
 from ardrone_autoland.transport.streams import Latest, LatestStream, cancel_and_wait
@@ -29,8 +28,6 @@ from ardrone_autoland.transport.streams import Latest, LatestStream, cancel_and_
 log = structlog.get_logger(__name__)
 
 __all__ = ["FrameDecoder", "VideoChannel", "VideoFrame", "VideoStats"]
-
-Image = npt.NDArray[np.uint8]
 
 
 class FrameDecoder(Protocol):

@@ -20,13 +20,13 @@ import structlog
 from numpy.typing import NDArray
 
 from ardrone_autoland.errors import CalibrationError
+from ardrone_autoland.images import Image
 from ardrone_autoland.vision.camera import CameraModel
 from ardrone_autoland.vision.imageops import polygon_area_px, to_gray
 
 log = structlog.get_logger(__name__)
 
 FloatArray = NDArray[np.float64]
-Image = NDArray[np.uint8]
 
 # Views this many times worse than the median view are flagged (and at least this bad in px):
 # a good set has all views within a factor of two of each other.

@@ -21,11 +21,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ardrone_autoland.geometry import camera_rotation_world
+from ardrone_autoland.images import Image
 from ardrone_autoland.vision.camera import CameraModel
 from ardrone_autoland.vision.markers import LandingPad, marker_bits
 
 FloatArray = NDArray[np.float64]
-Image = NDArray[np.uint8]
 
 
 @dataclass(frozen=True, slots=True)
