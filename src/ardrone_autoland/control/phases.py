@@ -58,12 +58,11 @@ class ControllerConfig:
     hold_kp: float = 1.0
     hold_max_speed_m_s: float = 0.08
     # The velocity integral also runs while holding the centre in ALIGN / DESCEND: it
-    # learns the per-flight trim error, which a P hold turns into a 2-4 cm steady offset
-    # (20 calm trials with the trim error: 1.86 -> 1.18 cm mean, with the gate).
+    # learns the per-flight trim error, which a P hold turns into a 2-4 cm steady offset.
     hold_integral: bool = True
     # Gusts: once the descent has been pushed off the centre (ControllerState.gusty), the
-    # hold's velocity loop uses this gain instead of velocity_kp. Stiffer from the start
-    # cost 0.3-0.7 cm in still air (it rings with the 100 ms command latency).
+    # hold's velocity loop uses this gain instead of velocity_kp (stiffer from the start
+    # rings with the command latency in still air).
     hold_velocity_kp: float = 1.6
     yaw_pid: PidConfig = YAW_PID
     altitude_pid: PidConfig = ALTITUDE_PID
@@ -78,16 +77,14 @@ class ControllerConfig:
     # height): keep descending on the filter instead of searching.
     blind_altitude_m: float = 0.4
     min_descent_gaz: float = 0.0  # 0 = the paper's pure PID; e.g. 0.25 = at least 25 %
-    # The gate before the blind end of the descent (measured in 0.2 m/s gusts: the old
-    # rule cut the motors anywhere inside the 5 cm tolerance, on an estimate that had
-    # coasted for seconds while the descent paused below the blind altitude, and a quarter
-    # of the landings ended 5-7 cm off). The descent waits at gate_altitude_m, where the
-    # marker is still seen, until the position predicted gate_lead_s ahead (the command
-    # latency plus the 0.2 s fall) is within gate_tolerance_m; then it commits: it goes
-    # through the blind band at blind_descent_gaz or faster without pausing (a pause only
-    # lets the estimate drift) and cuts the motors at the touchdown height. After
-    # gate_max_wait_s the gate falls back to the loose over-centre test. gate_altitude_m
-    # = 0 disables the gate (the previous behaviour).
+    # The gate before the blind end of the descent: the descent waits at gate_altitude_m,
+    # where the marker is still seen, until the position predicted gate_lead_s ahead (the
+    # command latency plus the 0.2 s fall) is within gate_tolerance_m; then it commits:
+    # it goes through the blind band at blind_descent_gaz or faster without pausing (a
+    # pause only lets the estimate drift) and cuts the motors at the touchdown height.
+    # After gate_max_wait_s the gate falls back to the loose over-centre test.
+    # gate_altitude_m = 0 disables the gate (the motors are cut anywhere inside the
+    # touchdown tolerance). Why it exists, with the measurements: docs/tuning.md.
     gate_altitude_m: float = 0.55
     gate_tolerance_m: float = 0.02
     gate_lead_s: float = 0.3
