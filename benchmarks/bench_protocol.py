@@ -8,23 +8,34 @@ than the absolute number does.
 
 Inputs are the real captures in ../shared/fixtures/real (navdata.bin, pave.bin,
 pave-68.bin).
+
+The codecs are also timed against node-ar-drone 0.3.3 (npm ``ar-drone``, the JavaScript
+client most AR.Drone users run), its own ``parseNavdata`` and ``PaVEParser`` on the same
+captures, in the same run: ``benchmarks/node/bench.js`` (``npm install`` there once; done
+here on first use when npm is present). Without node the comparison is skipped with a
+message.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
+import shutil
 import statistics
 import struct
+import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT.parent / "shared" / "fixtures" / "real"
+NODE_DIR = ROOT / "benchmarks" / "node"
 
 _PREFIX = struct.Struct("<HH")
 
@@ -109,22 +120,28 @@ def bench_navdata(repeats: int, min_time_s: float) -> list[Row]:
             parse_navdata(packet)
             return 1
 
+        def parse_all(packet: bytes = packet) -> int:
+            # What node-ar-drone does: every option block decoded into values.
+            parse_navdata(packet).options  # noqa: B018 (decoding is the point)
+            return 1
+
         def bare(packet: bytes = packet) -> int:
             bare_navdata_walk(packet)
             return 1
 
-        value, spread = rate(parse, repeats, min_time_s)
         base, _ = rate(bare, repeats, min_time_s)
-        rows.append(
-            Row(
-                f"parse_navdata, {label}",
-                "packets/s",
-                value,
-                spread,
-                "struct walk + checksum",
-                base,
+        for what, work in (("", parse), (" + every option", parse_all)):
+            value, spread = rate(work, repeats, min_time_s)
+            rows.append(
+                Row(
+                    f"parse_navdata{what}, {label}",
+                    "packets/s",
+                    value,
+                    spread,
+                    "struct walk + checksum",
+                    base,
+                )
             )
-        )
     return rows
 
 
@@ -175,6 +192,72 @@ def bench_pave(repeats: int, min_time_s: float) -> list[Row]:
             )
         )
     return rows
+
+
+# --- node-ar-drone, same run -----------------------------------------------------------
+
+# Our row name -> the key bench.js prints for the same work on the same bytes.
+NODE_PAIRS = (
+    ("parse_navdata, full 2120 B", "navdata_full", "parseNavdata, full packet"),
+    ("parse_navdata + every option, full 2120 B", "navdata_full", "parseNavdata, full packet"),
+    ("parse_navdata, demo-only 188 B", "navdata_demo", "parseNavdata, demo-only packet"),
+    ("PaveFramer.feed, whole capture", "pave_whole", "PaVEParser.write, whole capture"),
+    ("PaveFramer.feed, 1460 B TCP segments", "pave_1460", "PaVEParser.write, 1460 B"),
+)
+
+
+NODE_KEYS = ("navdata_full", "navdata_demo", "pave_whole", "pave_1460")
+
+
+def bench_node(repeats: int, min_time_s: float) -> dict[str, Any] | None:
+    """node-ar-drone 0.3.3's own parsers on the same captures (median rates), or None."""
+    node = shutil.which("node")
+    if node is None:
+        print("node-ar-drone: skipped, node is not installed")
+        return None
+    if not (NODE_DIR / "node_modules" / "ar-drone").is_dir():
+        npm = shutil.which("npm")
+        if npm is None:
+            print("node-ar-drone: skipped, npm is not installed (npm install in benchmarks/node)")
+            return None
+        if _run_or_say([npm, "install", "--no-audit", "--no-fund"], "npm install") is None:
+            return None
+    out = _run_or_say(
+        [node, str(NODE_DIR / "bench.js"), str(FIXTURES), str(repeats), str(min_time_s)],
+        "bench.js",
+    )
+    if out is None:
+        return None
+    result: dict[str, Any] = json.loads(out)
+    return result
+
+
+def _run_or_say(cmd: list[str], what: str) -> str | None:
+    """stdout of ``cmd`` run in benchmarks/node, or None after saying why it failed."""
+    done = subprocess.run(cmd, cwd=NODE_DIR, capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        print(f"node-ar-drone: skipped, {what} failed:\n{done.stderr.strip()}")
+        return None
+    return done.stdout
+
+
+def print_node_table(rows: list[Row], node: dict[str, Any]) -> None:
+    ours = {r.name: r for r in rows}
+    print(
+        f"\nsame run against node-ar-drone 0.3.3 (node {node['node']}), medians over "
+        f"{node['rounds']} alternating rounds:"
+    )
+    print(f"{'this project':<42}  {'median':>11}  {'node-ar-drone':<32}  {'median':>11}  ratio")
+    for name, key, node_name in NODE_PAIRS:
+        if name not in ours:
+            continue
+        r = ours[name]
+        theirs = node[key]
+        print(
+            f"{name:<42}  {r.value:>11,.1f}  {node_name:<32}  {theirs:>11,.1f}  "
+            f"{r.value / theirs:>5.2f}  ({r.unit})"
+        )
+    print("ratio = this project / node-ar-drone (>= 1.00: at least as fast)")
 
 
 # --- AT commands ------------------------------------------------------------------------
@@ -288,13 +371,51 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7, help="repeats per figure (median)")
     parser.add_argument("--min-time", type=float, default=0.2, help="seconds per repeat")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="alternating rounds of the codec figures and node-ar-drone's (median)",
+    )
+    parser.add_argument(
+        "--codecs-only",
+        action="store_true",
+        help="only navdata and PaVE (with the node-ar-drone comparison), no AT / H.264",
+    )
     args = parser.parse_args()
     sys.path.insert(0, str(ROOT / "src"))
     print(f"machine: {os.cpu_count()} CPUs, {cpu_model()}; Python {platform.python_version()}")
     print(f"medians over {args.repeats} repeats of >= {args.min_time} s each\n")
-    rows: list[Row] = []
-    for bench in (bench_navdata, bench_pave, bench_at, bench_decode):
-        rows += bench(args.repeats, args.min_time)
+    # The codec figures and node-ar-drone's alternate for --rounds rounds, so a load
+    # change on the shared machine hits both sides; each figure is the median over rounds.
+    ours: list[list[Row]] = []
+    theirs: list[dict[str, float]] = []
+    for _ in range(args.rounds):
+        ours.append(
+            bench_navdata(args.repeats, args.min_time) + bench_pave(args.repeats, args.min_time)
+        )
+        node_round = bench_node(args.repeats, args.min_time)
+        if node_round is None:
+            break
+        theirs.append(node_round)
+    parser_rows = [
+        replace(
+            first,
+            value=statistics.median(r[i].value for r in ours),
+            spread=max(r[i].spread for r in ours),
+            baseline=statistics.median(r[i].baseline for r in ours),
+        )
+        for i, first in enumerate(ours[0])
+    ]
+    node: dict[str, Any] | None = None
+    if theirs:
+        node = {k: statistics.median(t[k] for t in theirs) for k in NODE_KEYS}
+        node["node"] = theirs[0]["node"]
+        node["rounds"] = len(theirs)
+    rows = list(parser_rows)
+    if not args.codecs_only:
+        for bench in (bench_at, bench_decode):
+            rows += bench(args.repeats, args.min_time)
     width = max(len(r.name) for r in rows)
     bwidth = max(len(r.baseline_name) for r in rows)
     print(
@@ -307,6 +428,8 @@ def main() -> int:
             f"{r.baseline_name:<{bwidth}}  {r.baseline:>11,.1f}  {r.value / r.baseline:>5.2f}"
         )
     print("\nratio = measurement / baseline (1.00 = as fast as the bare loop)")
+    if node is not None:
+        print_node_table(parser_rows, node)
     return 0
 
 

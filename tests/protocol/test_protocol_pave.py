@@ -464,3 +464,34 @@ def test_build_parse_round_trip(fields: dict[str, int], payload: bytes) -> None:
             assert getattr(frame, key) == value, key
     assert pave_bytes(frame) == wire
     assert PaveFramer().feed(wire) == [frame]
+
+
+@given(st.data())
+@FAST
+def test_bytes_bytearray_and_memoryview_input_frame_alike(
+    fixtures_dir: Path, data: st.DataObject
+) -> None:
+    # bytes fed while nothing is held are framed in place; anything else goes through
+    # the buffer: the frames and counters must not depend on which path ran.
+    capture = _capture(fixtures_dir, data.draw(st.sampled_from(["pave.bin", "pave-68.bin"])))
+    stream = (
+        data.draw(st.binary(max_size=200)) + capture + capture[: data.draw(st.integers(0, 900))]
+    )
+    chunks = data.draw(st.lists(st.integers(1, 9000), min_size=1, max_size=40))
+    kinds = data.draw(st.lists(st.sampled_from([bytes, bytearray, memoryview]), min_size=1))
+    reference = PaveFramer()
+    expected = reference.feed(stream)
+    framer = PaveFramer()
+    frames: list[PaveFrame] = []
+    pos = 0
+    for i, size in enumerate([*chunks, len(stream)]):
+        frames += framer.feed(kinds[i % len(kinds)](stream[pos : pos + size]))
+        pos += size
+    assert frames == expected
+    assert all(type(f.payload) is bytes and type(f.header_extra) is bytes for f in frames)
+    assert (framer.pending_bytes, framer.resyncs, framer.skipped_bytes, framer.frames) == (
+        reference.pending_bytes,
+        reference.resyncs,
+        reference.skipped_bytes,
+        reference.frames,
+    )

@@ -35,6 +35,7 @@ from types import MappingProxyType
 from typing import Any, ClassVar, TypeVar
 
 from ardrone_autoland.errors import NavdataError
+from ardrone_autoland.protocol._slots import slots_constructor
 
 __all__ = [
     "BOOTSTRAP_SIZE",
@@ -264,7 +265,7 @@ def _layout(
         st = struct.Struct(fmt)
         # Per field: (start, end, row, scale, integer) into the flat unpacked tuple; row
         # 0 = scalar, -1 = flat tuple, m > 0 = tuple of rows of m; scale 0.0 = none.
-        # Precomputed: this runs 200x/s.
+        # Precomputed, and compiled into one parse function per layout: this runs 200x/s.
         plan: list[tuple[int, int, int, float, bool]] = []
         i = 0
         for name, code, shape in layout:
@@ -272,30 +273,8 @@ def _layout(
             row = 0 if not shape else -1 if len(shape) == 1 else shape[1]
             plan.append((i, i + n, row, scales.get(name, 0.0), code not in "fd"))
             i += n
-        scalars_only = not scales and all(row == 0 for _, _, row, _, _ in plan)
 
-        def parse(payload: bytes) -> NavdataOption:
-            flat = st.unpack(payload)
-            if scalars_only:
-                return cls(*flat)
-            args: list[Any] = []
-            for a, b, row, k, _ in plan:
-                # Scale finite values only (``x - x == 0`` is False just for inf and NaN); inline
-                # because this runs for every field of a 200 Hz packet.
-                if row == 0:
-                    v = flat[a]
-                    if k:
-                        x = v * k
-                        v = x if x - x == 0 else v
-                    args.append(v)
-                elif row < 0:
-                    if k:
-                        args.append(tuple(v * k if v - v == 0 else v for v in flat[a:b]))
-                    else:
-                        args.append(flat[a:b])
-                else:
-                    args.append(tuple(flat[j : j + row] for j in range(a, b, row)))
-            return cls(*args)
+        parse = _compile_parse(cls, st, plan)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
@@ -317,6 +296,43 @@ def _layout(
         return cls
 
     return wrap
+
+
+def _compile_parse(
+    cls: type[_T], st: struct.Struct, plan: list[tuple[int, int, int, float, bool]]
+) -> Callable[[bytes], NavdataOption]:
+    """One straight-line parse function for a layout: unpack, scale, build the value.
+
+    Each field's expression is the one the table-driven loop used, written out: a scaled
+    scalar keeps its wire value when the product is not finite (``x - x == 0`` is False
+    just for inf and NaN), a scaled tuple keeps each element whose wire value is not
+    finite, so every value and NaN payload is as before.
+    """
+    env: dict[str, Any] = {"_unpack": st.unpack, "_make": slots_constructor(cls)}
+    exprs = []
+    for i, (a, b, row, k, _) in enumerate(plan):
+        if k:
+            env[f"_k{i}"] = k
+        if row == 0:
+            exprs.append(f"(x if (x := f[{a}] * _k{i}) - x == 0 else f[{a}])" if k else f"f[{a}]")
+        elif row < 0:
+            if k:
+                items = "".join(
+                    f"f[{j}] * _k{i} if f[{j}] - f[{j}] == 0 else f[{j}], " for j in range(a, b)
+                )
+                exprs.append(f"({items})")
+            else:
+                exprs.append(f"f[{a}:{b}]")
+        else:
+            exprs.append("(" + "".join(f"f[{j}:{j + row}], " for j in range(a, b, row)) + ")")
+    src = (
+        "def parse(payload):\n    f = _unpack(payload)\n    return _make(\n"
+        + "".join(f"        {e},\n" for e in exprs)
+        + "    )\n"
+    )
+    exec(src, env)  # generated from the layout table above
+    parse: Callable[[bytes], NavdataOption] = env["parse"]
+    return parse
 
 
 def _to_wire(si: float, scale: float, integer: bool) -> float:
@@ -1021,26 +1037,26 @@ _TIME_US_MASK = (1 << _TIME_US_BITS) - 1
 def _parse_demo(payload: bytes) -> NavdataOption:
     v = _DEMO.unpack(payload)
     major, minor = v[0] >> 16, v[0] & 0xFFFF
-    ctrl_state: CtrlState | int = CtrlState(major) if major in _CTRL_STATES else major
-    return Demo(
-        ctrl_state=ctrl_state,
-        ctrl_minor=minor,
-        battery_pct=v[1],
+    ctrl_state: CtrlState | int = _CTRL_STATES.get(major, major)
+    return _make_demo(
+        ctrl_state,
+        minor,
+        v[1],
         # theta/phi/psi are float millidegrees, altitude int mm, velocities float mm/s.
-        theta_rad=math.radians(v[2] / 1000.0),
-        phi_rad=math.radians(v[3] / 1000.0),
-        psi_rad=math.radians(v[4] / 1000.0),
-        altitude_m=v[5] / 1000.0,
-        vx_m_s=v[6] / 1000.0,
-        vy_m_s=v[7] / 1000.0,
-        vz_m_s=v[8] / 1000.0,
-        num_frames=v[9],
-        detection_camera_rot=v[10:19],
-        detection_camera_trans=v[19:22],
-        detection_tag_index=v[22],
-        detection_camera_type=v[23],
-        drone_camera_rot=v[24:33],
-        drone_camera_trans=v[33:36],
+        math.radians(v[2] / 1000.0),
+        math.radians(v[3] / 1000.0),
+        math.radians(v[4] / 1000.0),
+        v[5] / 1000.0,
+        v[6] / 1000.0,
+        v[7] / 1000.0,
+        v[8] / 1000.0,
+        v[9],
+        v[10:19],
+        v[19:22],
+        v[22],
+        v[23],
+        v[24:33],
+        v[33:36],
     )
 
 
@@ -1074,7 +1090,7 @@ def _parse_time(payload: bytes) -> NavdataOption | None:
         # 21 bits can hold up to 2.1 s of microseconds; such a value has no unique float
         # form, so keep the block raw rather than lose its exact bits on a rebuild.
         return None
-    return Time(time_s=seconds + micros / 1e6)
+    return _make_time(seconds + micros / 1e6)
 
 
 def _build_time(t: Time) -> bytes:
@@ -1089,7 +1105,9 @@ def _build_time(t: Time) -> bytes:
     return _TIME.pack((seconds << _TIME_US_BITS) | micros)
 
 
-_CTRL_STATES = frozenset(int(s) for s in CtrlState)
+_CTRL_STATES: dict[int, CtrlState] = {int(s): s for s in CtrlState}
+_make_demo = slots_constructor(Demo)
+_make_time = slots_constructor(Time)
 _register(_Codec(Demo, _DEMO.size, _parse_demo, _build_demo))
 _register(_Codec(Time, _TIME.size, _parse_time, _build_time))
 
@@ -1107,7 +1125,9 @@ class Navdata:
     """One navdata datagram: header fields and its option blocks in wire order.
 
     The checksum is not stored: :func:`parse_navdata` verifies it and
-    :func:`build_navdata` computes it.
+    :func:`build_navdata` computes it. A parsed packet decodes its option blocks on
+    first use (``options`` all at once, ``demo`` / :meth:`option` only the block asked
+    for): most callers read the demo block of a 28-block packet.
     """
 
     state: DroneState
@@ -1153,8 +1173,93 @@ def _parse_option(tag: int, payload: bytes) -> NavdataOption:
     return RawOption(tag, payload) if value is None else value
 
 
+# Typed class -> the tags whose typed value is an instance of it, for option(cls) on a
+# packet not yet decoded. Option decoding cannot fail (every check that raises happens
+# in the walk), so decoding late changes no value and no error.
+_TAGS_OF_CLASS: dict[type, frozenset[int]] = {
+    cls: frozenset(t for t, c in _CODECS.items() if issubclass(c.cls, cls))
+    for cls in _CODECS_BY_CLASS
+}
+_OPTIONS_SLOT = Navdata.__dict__["options"]  # the member descriptor of the dataclass slot
+
+
+class _ParsedNavdata(Navdata):
+    """What :func:`parse_navdata` returns: a :class:`Navdata` whose option blocks are
+    decoded on first use (``options`` all at once; ``demo`` / ``option(cls)`` just the
+    block asked for). Equal to, hashed, printed and pickled as the eager ``Navdata``."""
+
+    __slots__ = ("_blocks",)
+    _blocks: list[tuple[int, bytes]]
+
+    @property
+    def options(self) -> tuple[NavdataOption, ...]:
+        try:
+            opts: tuple[NavdataOption, ...] = _OPTIONS_SLOT.__get__(self, Navdata)
+        except AttributeError:
+            opts = tuple([_parse_option(tag, payload) for tag, payload in self._blocks])
+            _OPTIONS_SLOT.__set__(self, opts)
+        return opts
+
+    @options.setter
+    def options(self, value: tuple[NavdataOption, ...]) -> None:
+        # Only reached through object.__setattr__ (dataclasses.replace, unpickling): the
+        # class stays frozen because Navdata.__setattr__ refuses plain assignment.
+        _OPTIONS_SLOT.__set__(self, value)
+
+    def option(self, cls: type[_Opt]) -> _Opt | None:
+        tags = _TAGS_OF_CLASS.get(cls)
+        if tags is not None:
+            try:
+                _OPTIONS_SLOT.__get__(self, Navdata)
+            except AttributeError:  # not decoded yet: decode only the candidate blocks
+                for tag, payload in self._blocks:
+                    if tag in tags:
+                        opt = _parse_option(tag, payload)
+                        if isinstance(opt, cls):
+                            return opt
+                return None
+        return super().option(cls)
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is Navdata or type(other) is _ParsedNavdata:
+            assert isinstance(other, Navdata)
+            return (self.state, self.sequence, self.vision_flag, self.options) == (
+                other.state,
+                other.sequence,
+                other.vision_flag,
+                other.options,
+            )
+        return NotImplemented
+
+    def __hash__(self) -> int:
+        return hash((self.state, self.sequence, self.vision_flag, self.options))
+
+    def __repr__(self) -> str:
+        return (
+            f"Navdata(state={self.state!r}, sequence={self.sequence!r}, "
+            f"vision_flag={self.vision_flag!r}, options={self.options!r})"
+        )
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (Navdata, (self.state, self.sequence, self.vision_flag, self.options))
+
+
+_SET_STATE = Navdata.__dict__["state"].__set__
+_SET_SEQUENCE = Navdata.__dict__["sequence"].__set__
+_SET_VISION_FLAG = Navdata.__dict__["vision_flag"].__set__
+_SET_BLOCKS = _ParsedNavdata.__dict__["_blocks"].__set__
+# DroneState(x) costs a microsecond (enum flag machinery); a drone repeats a handful of
+# state words, so remember them (bounded: random input cannot grow it without limit).
+_STATES: dict[int, DroneState] = {}
+_MAX_STATES = 1024
+
+
 def parse_navdata(data: bytes) -> Navdata:
-    """Parse one navdata datagram; any rule broken raises ``NavdataError``."""
+    """Parse one navdata datagram; any rule broken raises ``NavdataError``.
+
+    The header, every block's size and the checksum are checked here; the option values
+    are decoded when first used (see :class:`Navdata`), which cannot fail.
+    """
     n = len(data)
     if n < BOOTSTRAP_SIZE:
         raise NavdataError(
@@ -1163,15 +1268,18 @@ def parse_navdata(data: bytes) -> Navdata:
     magic, state, sequence, vision_flag = _HEADER.unpack_from(data, 0)
     if magic != NAVDATA_MAGIC:
         raise NavdataError(f"bad navdata magic 0x{magic:08x}, expected 0x{NAVDATA_MAGIC:08x}")
-    options: list[NavdataOption] = []
-    offset = _HEADER.size
+    blocks: list[tuple[int, bytes]] = []
+    append = blocks.append
+    unpack_prefix = _PREFIX.unpack_from
+    offset = 16  # _HEADER.size
     while True:
-        if offset + _PREFIX.size > n:
+        if offset + 4 > n:
             raise NavdataError(f"navdata truncated at byte {offset} of {n}: no checksum block")
-        tag, size = _PREFIX.unpack_from(data, offset)
-        if size < _PREFIX.size:
+        tag, size = unpack_prefix(data, offset)
+        if size < 4:
             raise NavdataError(f"navdata option {tag} at byte {offset} has size {size} < 4")
-        if offset + size > n:
+        end = offset + size
+        if end > n:
             raise NavdataError(
                 f"navdata option {tag} at byte {offset} has size {size}, "
                 f"only {n - offset} bytes left"
@@ -1179,18 +1287,32 @@ def parse_navdata(data: bytes) -> Navdata:
         if tag == CHECKSUM_TAG:
             if size != _CHECKSUM_BLOCK.size:
                 raise NavdataError(f"navdata checksum block has size {size}, expected 8")
-            (expected,) = struct.unpack_from("<I", data, offset + _PREFIX.size)
+            (expected,) = _U32_LE.unpack_from(data, offset + 4)
             computed = checksum(data[:offset])
             if expected != computed:
                 raise NavdataError(
                     f"navdata checksum mismatch: packet says {expected}, computed {computed}"
                 )
-            if offset + size != n:
-                raise NavdataError(f"{n - offset - size} bytes after the navdata checksum block")
+            if end != n:
+                raise NavdataError(f"{n - end} bytes after the navdata checksum block")
             break
-        options.append(_parse_option(tag, data[offset + _PREFIX.size : offset + size]))
-        offset += size
-    return Navdata(DroneState(state), sequence, vision_flag, tuple(options))
+        append((tag, data[offset + 4 : end]))
+        offset = end
+    flags = _STATES.get(state)
+    if flags is None:
+        flags = DroneState(state)
+        if len(_STATES) < _MAX_STATES:
+            _STATES[state] = flags
+    nav = _NEW(_ParsedNavdata)
+    _SET_STATE(nav, flags)
+    _SET_SEQUENCE(nav, sequence)
+    _SET_VISION_FLAG(nav, vision_flag)
+    _SET_BLOCKS(nav, blocks)
+    return nav
+
+
+_NEW = object.__new__
+_U32_LE = struct.Struct("<I")
 
 
 def _build_option(option: NavdataOption) -> bytes:

@@ -33,12 +33,14 @@ the module contracts: `encoded_width` / `encoded_height`, and the timestamp is
 
 from __future__ import annotations
 
+import re
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
 
 from ardrone_autoland.errors import PaveError
+from ardrone_autoland.protocol._slots import slots_constructor
 
 __all__ = [
     "CODEC_H264",
@@ -87,6 +89,10 @@ class FrameType(IntEnum):
 
 
 _FRAME_TYPES = tuple(FrameType)
+
+# Scanning every payload byte for a signature is most of the framer's work: re finds a
+# literal by memchr on its first byte, twice as fast as bytes.find on CPython 3.11.
+_find_signature = re.compile(re.escape(SIGNATURE)).search
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,62 +181,18 @@ def _is_later_header(current: tuple[Any, ...], candidate: tuple[Any, ...]) -> bo
     return step <= _MAX_FRAME_NUMBER_STEP
 
 
-def _make_frame(fields: tuple[Any, ...], header_extra: bytes, payload: bytes) -> PaveFrame:
-    (
-        _sig,
-        version,
-        video_codec,
-        header_size,
-        payload_size,
-        encoded_width,
-        encoded_height,
-        display_width,
-        display_height,
-        frame_number,
-        timestamp_ms,
-        total_chuncks,
-        chunck_index,
-        frame_type,
-        control,
-        pos_lw,
-        pos_uw,
-        stream_id,
-        total_slices,
-        slice_index,
-        header1_size,
-        header2_size,
-        reserved2,
-        advertised_size,
-        reserved3,
-    ) = fields
-    return PaveFrame(
-        version=version,
-        video_codec=video_codec,
-        header_size=header_size,
-        payload_size=payload_size,
-        encoded_width=encoded_width,
-        encoded_height=encoded_height,
-        display_width=display_width,
-        display_height=display_height,
-        frame_number=frame_number,
-        timestamp_ms=timestamp_ms,
-        total_chuncks=total_chuncks,
-        chunck_index=chunck_index,
-        frame_type=_FRAME_TYPES[frame_type],
-        control=control,
-        stream_byte_position_lw=pos_lw,
-        stream_byte_position_uw=pos_uw,
-        stream_id=stream_id,
-        total_slices=total_slices,
-        slice_index=slice_index,
-        header1_size=header1_size,
-        header2_size=header2_size,
-        reserved2=reserved2,
-        advertised_size=advertised_size,
-        reserved3=reserved3,
-        header_extra=header_extra,
-        payload=payload,
-    )
+_new_frame = slots_constructor(PaveFrame)
+
+
+def _make_frame(f: tuple[Any, ...], header_extra: bytes, payload: bytes) -> PaveFrame:
+    # f is the unpacked fixed header; f[0] is the signature. The PaveFrame field order.
+    return _new_frame(
+        f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12],
+        _FRAME_TYPES[f[13]],
+        f[14], f[15], f[16], f[17], f[18], f[19], f[20], f[21], f[22], f[23], f[24],
+        header_extra,
+        payload,
+    )  # fmt: skip
 
 
 def parse_pave(data: bytes) -> PaveFrame:
@@ -452,33 +414,6 @@ class PaveFramer:
         self._scan = 0
         self._synced = True
 
-    def _embedded_header(self, pos: int, end: int) -> int:
-        """Offset in the buffer of a later frame's header inside the claimed payload of the
-        header at `pos`, or -1. Scans each byte once across calls; only headers lying wholly
-        inside the claimed frame count, so the answer depends on the bytes, not the chunking.
-        """
-        fields = self._fields
-        assert fields is not None
-        buf = self._buf
-        frame_end = pos + self._need
-        limit = min(end, frame_end)
-        start = pos + self._scan
-        while True:
-            q = buf.find(SIGNATURE, start, limit)
-            if q < 0:
-                # A signature may straddle `limit`: resume 3 bytes back next time.
-                self._scan = max(start, limit - 3) - pos
-                return -1
-            if q + MIN_HEADER_SIZE > frame_end:
-                self._scan = frame_end - pos  # no room for a header from here on
-                return -1
-            if q + MIN_HEADER_SIZE > end:
-                self._scan = q - pos  # decide when the candidate header has arrived
-                return -1
-            if _is_later_header(fields, _FIXED.unpack_from(buf, q)):
-                return q
-            start = q + 1
-
     def _skip(self, n: int) -> None:
         if self._synced:
             self.resyncs += 1
@@ -487,18 +422,44 @@ class PaveFramer:
 
     def feed(self, data: bytes) -> list[PaveFrame]:
         buf = self._buf
+        if not buf and type(data) is bytes:
+            # Nothing held: work on `data` itself, so a frame wholly inside it is sliced
+            # from it (one copy) and only the unfinished rest is kept in the buffer.
+            return self._frames(data, data)
         buf += data
+        if self._fields is not None and len(buf) < self._need:
+            # Mid-payload and still short (most TCP segments of a frame): the loop below
+            # would only scan the new bytes for an embedded header; do just that.
+            start = self._scan
+            end = len(buf)
+            if _find_signature(buf, start, end) is None:
+                # A signature may straddle the end: resume 3 bytes back next time.
+                self._scan = max(start, end - 3)
+                return []
+        return self._frames(buf, None)
+
+    def _frames(self, src: bytes | bytearray, data: bytes | None) -> list[PaveFrame]:
+        """Frame `src`: the held buffer (`data` None) or a fresh `data` while nothing
+        is held; what is left unframed ends up in the buffer."""
+        buf = self._buf
+        find = src.find
+        find_signature = _find_signature
+        unpack_from = _FIXED.unpack_from
         out: list[PaveFrame] = []
-        pos = 0  # bytes of buf consumed in this call; deleted once at the end
-        end = len(buf)
+        pos = 0  # bytes of src consumed in this call
+        end = len(src)
+        # The state lives in locals inside the loop (this runs for every TCP segment) and
+        # is written back on the way out.
+        fields = self._fields
+        need = self._need
+        scan = self._scan
         try:
             while True:
-                fields = self._fields
                 if fields is None:
                     if end - pos < 4:
                         break
-                    if buf[pos : pos + 4] != SIGNATURE:
-                        found = buf.find(SIGNATURE, pos + 1)
+                    if not src.startswith(SIGNATURE, pos):
+                        found = find(SIGNATURE, pos + 1)
                         if found < 0:
                             # Keep 3 bytes: they may be the start of a signature split by
                             # the chunking.
@@ -510,9 +471,9 @@ class PaveFramer:
                         pos = found
                     if end - pos < MIN_HEADER_SIZE:
                         break
-                    fields = _FIXED.unpack_from(buf, pos)
-                    problem = _check_header(fields)
-                    payload_size: int = fields[4]
+                    header = unpack_from(src, pos)
+                    problem = _check_header(header)
+                    payload_size: int = header[4]
                     if problem is None and payload_size > self._max_payload_size:
                         problem = f"payload_size {payload_size} above {self._max_payload_size}"
                     if problem is not None:
@@ -520,32 +481,66 @@ class PaveFramer:
                         self._skip(1)
                         pos += 1
                         continue
-                    self._fields = fields
-                    self._need = fields[3] + payload_size
-                    self._scan = fields[3]
-                embedded = self._embedded_header(pos, end)
+                    fields = header
+                    scan = header[3]
+                    need = scan + payload_size
+                # Look for the header of a later frame inside the claimed payload. Each
+                # byte is scanned once across calls, and only headers lying wholly inside
+                # the claimed frame count, so the answer depends on the bytes, not on the
+                # chunking; `scan` (from the frame start) is where the next call resumes.
+                frame_end = pos + need
+                limit = end if end < frame_end else frame_end
+                start = pos + scan
+                embedded = -1
+                while True:
+                    match = find_signature(src, start, limit)
+                    if match is None:
+                        # A signature may straddle `limit`: resume 3 bytes back next time.
+                        scan = max(start, limit - 3) - pos
+                        break
+                    q = match.start()
+                    if q + MIN_HEADER_SIZE > frame_end:
+                        scan = frame_end - pos  # no room for a header from here on
+                        break
+                    if q + MIN_HEADER_SIZE > end:
+                        scan = q - pos  # decide when the candidate header has arrived
+                        break
+                    if _is_later_header(fields, unpack_from(src, q)):
+                        embedded = q
+                        break
+                    start = q + 1
                 if embedded >= 0:
                     # payload_size was corrupt: the next frame starts inside this one.
                     self._skip(embedded - pos)
                     pos = embedded
-                    self._fields = None
+                    fields = None
                     continue
-                if end - pos < self._need:
+                if end < frame_end:
                     break
                 header_size: int = fields[3]
-                frame_end = pos + self._need
-                # Slicing a memoryview copies the payload once; slicing the bytearray and
-                # then converting would copy it twice. The view must be released before
-                # the bytearray is resized.
-                with memoryview(buf) as view:
-                    extra = bytes(view[pos + MIN_HEADER_SIZE : pos + header_size])
-                    payload = bytes(view[pos + header_size : frame_end])
+                if data is not None:  # src is data
+                    extra = data[pos + MIN_HEADER_SIZE : pos + header_size]
+                    payload = data[pos + header_size : frame_end]
+                else:
+                    # Slicing a memoryview copies once; slicing the bytearray and then
+                    # converting would copy twice. The view must be released before the
+                    # bytearray is resized.
+                    with memoryview(src) as view:
+                        extra = bytes(view[pos + MIN_HEADER_SIZE : pos + header_size])
+                        payload = bytes(view[pos + header_size : frame_end])
                 out.append(_make_frame(fields, extra, payload))
-                self.frames += 1
                 self._synced = True
-                self._fields = None
+                fields = None
                 pos = frame_end
         finally:
-            if pos:
-                del buf[:pos]
+            self._fields = fields
+            self._need = need
+            self._scan = scan
+            self.frames += len(out)
+            if data is None:
+                if pos:
+                    del buf[:pos]
+            elif pos < end:
+                with memoryview(data) as view:
+                    buf += view[pos:]
         return out
