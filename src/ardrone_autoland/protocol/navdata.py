@@ -1166,12 +1166,18 @@ def checksum(data: bytes) -> int:
 
 
 def _parse_option(tag: int, payload: bytes) -> NavdataOption:
-    codec = _CODECS.get(tag)
-    if codec is None or len(payload) != codec.size:
-        return RawOption(tag, payload)
-    value = codec.parse(payload)
-    return RawOption(tag, payload) if value is None else value
+    entry = _PARSERS.get(tag)
+    if entry is not None and len(payload) == entry[0]:
+        value = entry[1](payload)
+        if value is not None:
+            return value
+    return RawOption(tag, payload)
 
+
+# tag -> (payload size, parse), so the per-block decode does one lookup.
+_PARSERS: dict[int, tuple[int, Callable[[bytes], NavdataOption | None]]] = {
+    tag: (codec.size, codec.parse) for tag, codec in _CODECS.items()
+}
 
 # Typed class -> the tags whose typed value is an instance of it, for option(cls) on a
 # packet not yet decoded. Option decoding cannot fail (every check that raises happens
