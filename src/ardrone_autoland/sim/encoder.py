@@ -17,6 +17,7 @@ from fractions import Fraction
 
 import av
 import av.video.codeccontext
+import cv2
 import numpy as np
 import structlog
 from numpy.typing import NDArray
@@ -127,8 +128,15 @@ class H264Encoder:
                 f"expected a {self.height}x{self.width} uint8 BGR image, got "
                 f"{image.shape} {image.dtype}"
             )
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24")
-        frame = frame.reformat(format="yuv420p")
+        if self.width % 2 == 0 and self.height % 2 == 0:
+            # OpenCV's BGR -> I420 (BT.601, studio range like swscale's default) costs a
+            # quarter of PyAV's reformat; luma matches it to +-1, chroma (averaged per
+            # 2x2 block differently) to a few levels.
+            yuv = np.asarray(cv2.cvtColor(image, cv2.COLOR_BGR2YUV_I420), np.uint8)
+            frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")
+        else:
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="bgr24")
+            frame = frame.reformat(format="yuv420p")
         frame.pts = self._pts
         frame.time_base = 1 / self.rate
         if self._force_idr:
