@@ -24,6 +24,7 @@ a few cm from the centre; the offset is below the model's other errors).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -104,8 +105,9 @@ class MarkerSpec:
 class Scene:
     """What the cameras see: a procedural floor and markers.
 
-    ``floor_seed`` makes the floor texture deterministic; ``floor_half_size_m`` is the
-    half-extent of the texture around the origin (beyond it the texture is mirrored, so the
+    ``floor_seed`` places the floor texture (one per process, shifted and turned by
+    the seed), so a seed always shows the same floor; ``floor_half_size_m`` is the
+    half-extent of the texture around its centre (beyond it the texture is mirrored, so the
     floor never ends); ``floor_px_per_m`` its finest resolution; ``floor_contrast`` its
     standard deviation in grey levels (low enough not to look like markers). Occluders
     are world rectangles ``(x_min, y_min, x_max, y_max)`` painted in ``occluder_bgr`` on top
@@ -212,10 +214,43 @@ def _pyramid(image: Image, min_px: int) -> tuple[Image, ...]:
     return tuple(levels)
 
 
-def _floor_texture(scene: Scene) -> Image:
+# The floor texture is built from this seed once per process (per size, contrast and
+# colour); a scene's own ``floor_seed`` only places it (see :func:`_floor_placement`).
+_FLOOR_TEXTURE_SEED = 0
+
+
+@functools.lru_cache(maxsize=4)
+def _floor_pyramid(
+    half_size_m: float, px_per_m: float, contrast: float, bgr: tuple[int, int, int]
+) -> tuple[Image, ...]:
+    """The floor texture's mip pyramid, built once per process and shared (read-only) by
+    every renderer: building it costs 0.2-0.4 s, as much as 50 rendered frames."""
+    levels = _pyramid(_floor_texture(_FLOOR_TEXTURE_SEED, half_size_m, px_per_m, contrast, bgr), 16)
+    for level in levels:
+        level.flags.writeable = False
+    return levels
+
+
+def _floor_placement(scene: Scene) -> tuple[tuple[float, float], float]:
+    """Where the shared texture lies for this scene: centre (m) and yaw (rad) from its
+    ``floor_seed``, so every seed sees a different, deterministic patch of floor.
+
+    The centre stays within half the texture's half-size of the origin, so the view
+    around the marker is of unmirrored texture (it mirrors beyond its edge); the turn is
+    a multiple of 90 degrees, so the tile seams stay along the world axes as before.
+    """
+    rng = np.random.default_rng([0xF1003, scene.floor_seed % (1 << 64)])
+    reach = scene.floor_half_size_m / 2.0
+    cx, cy = (float(v) for v in rng.uniform(-reach, reach, 2))
+    return (cx, cy), float(rng.integers(0, 4)) * (math.pi / 2.0)
+
+
+def _floor_texture(
+    seed: int, half_size_m: float, px_per_m: float, contrast: float, bgr: tuple[int, int, int]
+) -> Image:
     """Deterministic procedural floor: multi-scale value noise plus faint tile seams."""
-    rng = np.random.default_rng(scene.floor_seed)
-    n = round(2 * scene.floor_half_size_m * scene.floor_px_per_m)
+    rng = np.random.default_rng(seed)
+    n = round(2 * half_size_m * px_per_m)
     n -= n % 64  # several exact pyramid levels
     n = max(n, 64)
     acc = np.zeros((n, n), np.float32)
@@ -225,18 +260,18 @@ def _floor_texture(scene: Scene) -> Image:
         noise = rng.standard_normal((max(cells, 2), max(cells, 2))).astype(np.float32)
         acc += np.float32(w) * cv2.resize(noise, (n, n), interpolation=cv2.INTER_CUBIC)
         weight += w * w
-    acc *= np.float32(scene.floor_contrast / math.sqrt(weight))
+    acc *= np.float32(contrast / math.sqrt(weight))
     # Tile seams every 40 cm, like a tiled floor.
-    tile_px = max(4, round(0.4 * n / (2 * scene.floor_half_size_m)))
+    tile_px = max(4, round(0.4 * n / (2 * half_size_m)))
     seam = np.zeros(n, np.float32)
-    seam[::tile_px] = np.float32(-1.8 * scene.floor_contrast)
+    seam[::tile_px] = np.float32(-1.8 * contrast)
     acc += seam[None, :]
     acc += seam[:, None]
     gray = cv2.convertScaleAbs(np.clip(acc + 128.0, 0, 255))  # to uint8, 128 = mean
     # Per-channel tint through lookup tables, so the floor is not a grey world.
     v = np.arange(256, dtype=np.float32) - 128.0
     chans = []
-    for base, tint in zip(scene.floor_bgr, (1.0, 0.95, 0.85), strict=True):
+    for base, tint in zip(bgr, (1.0, 0.95, 0.85), strict=True):
         lut = np.clip(base + v * tint, 0, 255).astype(np.uint8)
         chans.append(cv2.LUT(gray, lut))
     return np.asarray(cv2.merge(chans), np.uint8)
@@ -273,9 +308,9 @@ class Renderer:
     The floor is drawn at the output resolution from a pyramid level matched to the
     screen (it is low-contrast texture); each marker's screen region is drawn
     ``supersample`` times larger (floor and markers) and averaged down, which is where
-    anti-aliasing matters. Building a renderer prepares the textures (about 0.1-0.3 s
-    for the default floor); :meth:`render` then takes a few milliseconds. Not
-    thread-safe: one renderer per thread.
+    anti-aliasing matters. The floor texture is built once per process (0.2-0.4 s, then
+    shared read-only); building a renderer then takes milliseconds, and :meth:`render`
+    a few milliseconds. Not thread-safe: one renderer per thread.
     """
 
     def __init__(
@@ -310,11 +345,16 @@ class Renderer:
     # -- preparation -------------------------------------------------------------------
 
     def _make_floor(self) -> _Layer:
-        tex = _floor_texture(self.scene)
-        hs = self.scene.floor_half_size_m
-        ppm = tex.shape[0] / (2 * hs)
-        corners = np.array([[-hs, hs, 0.0], [hs, hs, 0.0], [hs, -hs, 0.0], [-hs, -hs, 0.0]])
-        return _Layer(_pyramid(tex, 16), ppm, -hs, hs, (0.0, 0.0), 0.0, corners)
+        sc = self.scene
+        levels = _floor_pyramid(
+            sc.floor_half_size_m, sc.floor_px_per_m, sc.floor_contrast, sc.floor_bgr
+        )
+        hs = sc.floor_half_size_m
+        ppm = levels[0].shape[0] / (2 * hs)
+        centre, yaw = _floor_placement(sc)
+        local = np.array([[-hs, hs, 0.0], [hs, hs, 0.0], [hs, -hs, 0.0], [-hs, -hs, 0.0]])
+        corners = local @ rot_z(yaw).T + np.array([*centre, 0.0])
+        return _Layer(levels, ppm, -hs, hs, centre, yaw, corners)
 
     def _make_marker(self, spec: MarkerSpec) -> _Layer:
         # 128 px per cell for a 13 cm marker: 7 x 128 = 896 px over 13 cm = 6900 px/m,
