@@ -220,15 +220,24 @@ _FLOOR_TEXTURE_SEED = 0
 
 
 @functools.lru_cache(maxsize=4)
-def _floor_pyramid(
-    half_size_m: float, px_per_m: float, contrast: float, bgr: tuple[int, int, int]
-) -> tuple[Image, ...]:
-    """The floor texture's mip pyramid, built once per process and shared (read-only) by
-    every renderer: building it costs 0.2-0.4 s, as much as 50 rendered frames."""
-    levels = _pyramid(_floor_texture(_FLOOR_TEXTURE_SEED, half_size_m, px_per_m, contrast, bgr), 16)
+def _floor_pyramid(half_size_m: float, px_per_m: float, contrast: float) -> tuple[Image, ...]:
+    """The grey floor texture's mip pyramid, built once per process and shared (read-only)
+    by every renderer: building it costs 0.2-0.4 s, as much as 50 rendered frames."""
+    levels = _pyramid(_floor_texture(_FLOOR_TEXTURE_SEED, half_size_m, px_per_m, contrast), 16)
     for level in levels:
         level.flags.writeable = False
     return levels
+
+
+def _floor_tint(bgr: tuple[int, int, int]) -> Image:
+    """1x256x3 lookup table from the floor's grey level (128 = mean) to its colour, so the
+    floor is not a grey world; applied after the warp, which then moves one channel."""
+    v = np.arange(256, dtype=np.float32) - 128.0
+    chans = [
+        np.clip(base + v * tint, 0, 255).astype(np.uint8)
+        for base, tint in zip(bgr, (1.0, 0.95, 0.85), strict=True)
+    ]
+    return np.ascontiguousarray(np.stack(chans, axis=-1)[None, :, :])
 
 
 def _floor_placement(scene: Scene) -> tuple[tuple[float, float], float]:
@@ -245,10 +254,8 @@ def _floor_placement(scene: Scene) -> tuple[tuple[float, float], float]:
     return (cx, cy), float(rng.integers(0, 4)) * (math.pi / 2.0)
 
 
-def _floor_texture(
-    seed: int, half_size_m: float, px_per_m: float, contrast: float, bgr: tuple[int, int, int]
-) -> Image:
-    """Deterministic procedural floor: multi-scale value noise plus faint tile seams."""
+def _floor_texture(seed: int, half_size_m: float, px_per_m: float, contrast: float) -> Image:
+    """Deterministic procedural grey floor: multi-scale value noise plus faint tile seams."""
     rng = np.random.default_rng(seed)
     n = round(2 * half_size_m * px_per_m)
     n -= n % 64  # several exact pyramid levels
@@ -267,14 +274,7 @@ def _floor_texture(
     seam[::tile_px] = np.float32(-1.8 * contrast)
     acc += seam[None, :]
     acc += seam[:, None]
-    gray = cv2.convertScaleAbs(np.clip(acc + 128.0, 0, 255))  # to uint8, 128 = mean
-    # Per-channel tint through lookup tables, so the floor is not a grey world.
-    v = np.arange(256, dtype=np.float32) - 128.0
-    chans = []
-    for base, tint in zip(bgr, (1.0, 0.95, 0.85), strict=True):
-        lut = np.clip(base + v * tint, 0, 255).astype(np.uint8)
-        chans.append(cv2.LUT(gray, lut))
-    return np.asarray(cv2.merge(chans), np.uint8)
+    return np.asarray(cv2.convertScaleAbs(np.clip(acc + 128.0, 0, 255)), np.uint8)  # 128 = mean
 
 
 def _marker_texture(spec: MarkerSpec, px_per_cell: int) -> tuple[Image, float]:
@@ -334,6 +334,7 @@ class Renderer:
         )
         self._size = (camera.width_px, camera.height_px)
         self._floor = self._make_floor()
+        self._floor_lut = _floor_tint(self.scene.floor_bgr)
         self._markers = tuple(self._make_marker(m) for m in self.scene.markers)
         self._distort_maps = self._make_distortion_maps()
         self._noise_bank: NDArray[np.float32] | None = None
@@ -346,9 +347,7 @@ class Renderer:
 
     def _make_floor(self) -> _Layer:
         sc = self.scene
-        levels = _floor_pyramid(
-            sc.floor_half_size_m, sc.floor_px_per_m, sc.floor_contrast, sc.floor_bgr
-        )
+        levels = _floor_pyramid(sc.floor_half_size_m, sc.floor_px_per_m, sc.floor_contrast)
         hs = sc.floor_half_size_m
         ppm = levels[0].shape[0] / (2 * hs)
         centre, yaw = _floor_placement(sc)
@@ -508,14 +507,18 @@ class Renderer:
     def _warp_floor(self, h_world: FloatArray, size: tuple[int, int]) -> Image:
         layer = self._floor
         level = self._level_for(layer, h_world, self._floor_level_point(h_world, size))
-        out = cv2.warpPerspective(
+        gray = cv2.warpPerspective(
             layer.levels[level],
             h_world @ layer.texture_to_world(level),
             size,
             flags=cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REFLECT_101,
         )
-        return np.asarray(out, np.uint8)
+        # Warping the grey texture and tinting after costs half of warping a colour one;
+        # the tint is affine, so the two differ by rounding only (1 grey level).
+        return np.asarray(
+            cv2.LUT(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), self._floor_lut), np.uint8
+        )
 
     def _roi(
         self, corners_world: FloatArray, c: FloatArray, r_wc: FloatArray
