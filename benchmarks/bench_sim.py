@@ -35,6 +35,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import structlog
 
@@ -264,6 +265,9 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     global clock
     clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    # One OpenCV thread, as `autoland bench` runs its workers: the figures are per core
+    # (and OpenCV's idle pool threads would otherwise spin on the CPU clock).
+    cv2.setNumThreads(1)
     repeats = args.repeats
     # structlog's default prints every debug event to stdout: the flight model's state
     # changes would flood the table and be timed with it.
