@@ -39,6 +39,14 @@ NODE_DIR = ROOT / "benchmarks" / "node"
 
 _PREFIX = struct.Struct("<HH")
 
+# Wall time by default; --clock cpu times CPU seconds (this process, and node's with all
+# its threads), steadier than wall time on a shared, overloaded machine.
+CLOCK = "wall"
+
+
+def clock() -> float:
+    return time.process_time() if CLOCK == "cpu" else time.perf_counter()
+
 
 @dataclass(frozen=True, slots=True)
 class Row:
@@ -55,10 +63,10 @@ def rate(work: Callable[[], int], repeats: int, min_time_s: float) -> tuple[floa
     # Calibrate: enough calls per repeat to fill min_time_s.
     calls = 1
     while True:
-        start = time.perf_counter()
+        start = clock()
         for _ in range(calls):
             work()
-        elapsed = time.perf_counter() - start
+        elapsed = clock() - start
         if elapsed >= min_time_s / 4:
             break
         calls *= 4
@@ -66,10 +74,10 @@ def rate(work: Callable[[], int], repeats: int, min_time_s: float) -> tuple[floa
     rates = []
     for _ in range(repeats):
         units = 0
-        start = time.perf_counter()
+        start = clock()
         for _ in range(calls):
             units += work()
-        rates.append(units / (time.perf_counter() - start))
+        rates.append(units / (clock() - start))
     median = statistics.median(rates)
     return median, (max(rates) - min(rates)) / median
 
@@ -223,7 +231,7 @@ def bench_node(repeats: int, min_time_s: float) -> dict[str, Any] | None:
         if _run_or_say([npm, "install", "--no-audit", "--no-fund"], "npm install") is None:
             return None
     out = _run_or_say(
-        [node, str(NODE_DIR / "bench.js"), str(FIXTURES), str(repeats), str(min_time_s)],
+        [node, str(NODE_DIR / "bench.js"), str(FIXTURES), str(repeats), str(min_time_s), CLOCK],
         "bench.js",
     )
     if out is None:
@@ -382,10 +390,13 @@ def main() -> int:
         action="store_true",
         help="only navdata and PaVE (with the node-ar-drone comparison), no AT / H.264",
     )
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall", help="what is timed")
     args = parser.parse_args()
+    global CLOCK
+    CLOCK = args.clock
     sys.path.insert(0, str(ROOT / "src"))
     print(f"machine: {os.cpu_count()} CPUs, {cpu_model()}; Python {platform.python_version()}")
-    print(f"medians over {args.repeats} repeats of >= {args.min_time} s each\n")
+    print(f"medians over {args.repeats} repeats of >= {args.min_time} s each, {CLOCK} clock\n")
     # The codec figures and node-ar-drone's alternate for --rounds rounds, so a load
     # change on the shared machine hits both sides; each figure is the median over rounds.
     ours: list[list[Row]] = []

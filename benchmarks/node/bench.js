@@ -1,7 +1,8 @@
 // Same-run baseline for benchmarks/bench_protocol.py: node-ar-drone 0.3.3's own
 // parseNavdata and PaVEParser on the real captures. Prints one JSON object:
 // {"navdata_full": packets/s, "navdata_demo": packets/s, "pave_whole": MB/s, "pave_1460": MB/s}
-// (medians over the repeats). Usage: node bench.js FIXTURES_DIR [repeats] [min_time_s]
+// (medians over the repeats). Usage: node bench.js FIXTURES_DIR [repeats] [min_time_s] [wall|cpu]
+// "cpu" times the process's CPU seconds (all threads: V8's GC and compiler helpers count).
 'use strict';
 const fs = require('fs');
 const path = require('path');
@@ -11,8 +12,13 @@ const PaVEParser = require('ar-drone/lib/video/PaVEParser');
 const dir = process.argv[2];
 const repeats = Number(process.argv[3] || 7);
 const minTimeS = Number(process.argv[4] || 0.2);
+const cpuClock = process.argv[5] === 'cpu';
 
 function now() {
+  if (cpuClock) {
+    const u = process.cpuUsage();
+    return (u.user + u.system) / 1e6;
+  }
   return Number(process.hrtime.bigint()) / 1e9;
 }
 
