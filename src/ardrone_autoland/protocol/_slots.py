@@ -10,20 +10,36 @@ _T = TypeVar("_T")
 
 
 def slots_constructor(cls: type[_T]) -> Callable[..., _T]:
-    """A positional constructor for the frozen slots dataclass ``cls`` that sets the slots
-    through their member descriptors: the same object as ``cls(*values)``, about 3x
-    faster (a frozen ``__init__`` goes through ``object.__setattr__`` by name for every
-    field). Only for classes without ``__post_init__``: nothing is validated."""
+    """A positional constructor for the frozen slots dataclass ``cls``: the same object as
+    ``cls(*values)``, several times faster (a frozen ``__init__`` goes through
+    ``object.__setattr__`` by name for every field). Only for classes without
+    ``__post_init__``: nothing is validated."""
+    n = len(fields(cls))  # type: ignore[arg-type]
+    return slots_builder(cls, ", ".join(f"v{i}" for i in range(n)), [f"v{i}" for i in range(n)])
+
+
+def slots_builder(
+    cls: type[_T], params: str, values: list[str], env: dict[str, Any] | None = None
+) -> Callable[..., _T]:
+    """Like :func:`slots_constructor`, with the signature ``params`` and one expression
+    per field (in field order) over them and the names in ``env``: the fields can be
+    taken straight from an unpacked tuple, without building an argument list."""
     if hasattr(cls, "__post_init__"):
         raise TypeError(f"{cls.__name__} has a __post_init__ that this would skip")
     names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    env: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
-    body = ["    o = _new(_cls)"]
-    for i, name in enumerate(names):
-        env[f"_set{i}"] = getattr(cls, name).__set__  # the slot's member descriptor
-        body.append(f"    _set{i}(o, v{i})")
-    args = ", ".join(f"v{i}" for i in range(len(names)))
-    src = f"def make({args}):\n" + "\n".join(body) + "\n    return o\n"
-    exec(src, env)  # generated from the dataclass's own field names
-    make: Callable[..., _T] = env["make"]
+    if len(values) != len(names):
+        raise TypeError(f"{cls.__name__} has {len(names)} fields, got {len(values)} values")
+    # The object is born as an unfrozen twin with the very same slots (plain attribute
+    # stores, the interpreter's fast path), then becomes a ``cls``: a frozen dataclass's
+    # own route, object.__setattr__ per field, costs ten times as much per field.
+    twin = type(f"_{cls.__name__}Parts", cls.__bases__, {"__slots__": cls.__slots__})  # type: ignore[attr-defined]
+    if twin.__setattr__ is not object.__setattr__:
+        raise TypeError(f"{cls.__name__}: a base class overrides __setattr__")
+    scope: dict[str, Any] = {**(env or {}), "_new": object.__new__, "_twin": twin, "_cls": cls}
+    body = ["    o = _new(_twin)"]
+    body += [f"    o.{name} = {value}" for name, value in zip(names, values, strict=True)]
+    body.append("    o.__class__ = _cls")
+    src = f"def make({params}):\n" + "\n".join(body) + "\n    return o\n"
+    exec(src, scope)  # generated from the dataclass's own field names
+    make: Callable[..., _T] = scope["make"]
     return make

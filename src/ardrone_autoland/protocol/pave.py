@@ -40,7 +40,7 @@ from enum import IntEnum
 from typing import Any
 
 from ardrone_autoland.errors import PaveError
-from ardrone_autoland.protocol._slots import slots_constructor
+from ardrone_autoland.protocol._slots import slots_builder
 
 __all__ = [
     "CODEC_H264",
@@ -181,18 +181,16 @@ def _is_later_header(current: tuple[Any, ...], candidate: tuple[Any, ...]) -> bo
     return step <= _MAX_FRAME_NUMBER_STEP
 
 
-_new_frame = slots_constructor(PaveFrame)
-
-
-def _make_frame(f: tuple[Any, ...], header_extra: bytes, payload: bytes) -> PaveFrame:
-    # f is the unpacked fixed header; f[0] is the signature. The PaveFrame field order.
-    return _new_frame(
-        f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12],
-        _FRAME_TYPES[f[13]],
-        f[14], f[15], f[16], f[17], f[18], f[19], f[20], f[21], f[22], f[23], f[24],
-        header_extra,
-        payload,
-    )  # fmt: skip
+# (fixed-header fields, header_extra, payload) -> PaveFrame, straight from the unpacked
+# tuple (f[0] is the signature; f[13] the frame type, made a FrameType).
+_make_frame = slots_builder(
+    PaveFrame,
+    "f, header_extra, payload",
+    [*(f"f[{i}]" for i in range(1, 13)), "_types[f[13]]"]
+    + [f"f[{i}]" for i in range(14, 25)]
+    + ["header_extra", "payload"],
+    {"_types": _FRAME_TYPES},
+)
 
 
 def parse_pave(data: bytes) -> PaveFrame:
