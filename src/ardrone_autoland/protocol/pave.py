@@ -425,14 +425,14 @@ class PaveFramer:
             # from it (one copy) and only the unfinished rest is kept in the buffer.
             return self._frames(data, data)
         buf += data
-        if self._fields is not None and len(buf) < self._need:
+        end = len(buf)
+        if end < self._need and self._fields is not None:
             # Mid-payload and still short (most TCP segments of a frame): the loop below
             # would only scan the new bytes for an embedded header; do just that.
             start = self._scan
-            end = len(buf)
             if _find_signature(buf, start, end) is None:
                 # A signature may straddle the end: resume 3 bytes back next time.
-                self._scan = max(start, end - 3)
+                self._scan = start if start > end - 3 else end - 3
                 return []
         return self._frames(buf, None)
 
@@ -451,6 +451,7 @@ class PaveFramer:
         fields = self._fields
         need = self._need
         scan = self._scan
+        view: memoryview | None = None
         try:
             while True:
                 if fields is None:
@@ -470,11 +471,8 @@ class PaveFramer:
                     if end - pos < MIN_HEADER_SIZE:
                         break
                     header = unpack_from(src, pos)
-                    problem = _check_header(header)
                     payload_size: int = header[4]
-                    if problem is None and payload_size > self._max_payload_size:
-                        problem = f"payload_size {payload_size} above {self._max_payload_size}"
-                    if problem is not None:
+                    if payload_size > self._max_payload_size or _check_header(header):
                         # Step past this "PaVE" and scan for the next one.
                         self._skip(1)
                         pos += 1
@@ -521,16 +519,19 @@ class PaveFramer:
                     payload = data[pos + header_size : frame_end]
                 else:
                     # Slicing a memoryview copies once; slicing the bytearray and then
-                    # converting would copy twice. The view must be released before the
-                    # bytearray is resized.
-                    with memoryview(src) as view:
-                        extra = bytes(view[pos + MIN_HEADER_SIZE : pos + header_size])
-                        payload = bytes(view[pos + header_size : frame_end])
+                    # converting would copy twice. The view is released (finally) before
+                    # the bytearray is resized.
+                    if view is None:
+                        view = memoryview(src)
+                    extra = bytes(view[pos + MIN_HEADER_SIZE : pos + header_size])
+                    payload = bytes(view[pos + header_size : frame_end])
                 out.append(_make_frame(fields, extra, payload))
                 self._synced = True
                 fields = None
                 pos = frame_end
         finally:
+            if view is not None:
+                view.release()
             self._fields = fields
             self._need = need
             self._scan = scan
