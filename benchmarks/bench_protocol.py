@@ -318,8 +318,8 @@ def bench_at(repeats: int, min_time_s: float) -> list[Row]:
 def bench_decode(repeats: int, min_time_s: float) -> list[Row]:
     import av
 
+    from ardrone_autoland.h264 import H264Decoder
     from ardrone_autoland.protocol.pave import PaveFrame, PaveFramer
-    from ardrone_autoland.video import H264Decoder
 
     rows = []
     for name in ("pave-68.bin", "pave.bin"):

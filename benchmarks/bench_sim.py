@@ -39,6 +39,7 @@ import cv2
 import numpy as np
 import structlog
 
+from ardrone_autoland.h264 import H264Decoder
 from ardrone_autoland.protocol.pave import PaveFramer
 from ardrone_autoland.sim.dynamics import (
     ActuatorCommand,
@@ -55,7 +56,6 @@ from ardrone_autoland.sim.render import (
 )
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorParams, SensorState, measure
-from ardrone_autoland.video import H264Decoder
 from ardrone_autoland.vision.camera import CameraModel
 from ardrone_autoland.vision.markers import MarkerDetector
 

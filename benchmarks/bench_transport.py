@@ -27,6 +27,7 @@ from pathlib import Path
 import structlog
 
 from ardrone_autoland.clock import monotonic_s
+from ardrone_autoland.h264 import H264Decoder
 from ardrone_autoland.protocol.navdata import (
     Demo,
     DroneState,
@@ -38,7 +39,6 @@ from ardrone_autoland.protocol.pave import PaveFramer, pave_bytes
 from ardrone_autoland.transport.at import AtChannel
 from ardrone_autoland.transport.navdata import NavdataChannel
 from ardrone_autoland.transport.video import VideoChannel
-from ardrone_autoland.video import H264Decoder
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT.parent / "shared" / "fixtures" / "real"

@@ -63,7 +63,7 @@ class H264RoundTrip:
     def __init__(self) -> None:
         import av
 
-        from ardrone_autoland.sim.encoder import H264Encoder
+        from ardrone_autoland.h264 import H264Encoder
 
         self._enc = H264Encoder(CAM.width_px, CAM.height_px, 30, 15)
         self._dec = av.CodecContext.create("h264", "r")

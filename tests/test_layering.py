@@ -92,6 +92,18 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
         "ardrone_autoland.mission",
         "ardrone_autoland.cli",
     ),
+    # H.264 decode and encode: codecs over PyAV, below every adapter.
+    "h264": (
+        "asyncio",
+        "socket",
+        "ardrone_autoland.transport",
+        "ardrone_autoland.drone",
+        "ardrone_autoland.mission",
+        "ardrone_autoland.cli",
+        "ardrone_autoland.sim",
+        "ardrone_autoland.bench",
+        "ardrone_autoland.groundstation",
+    ),
     "errors.py": ("ardrone_autoland", "numpy", "asyncio"),
     "geometry.py": ("asyncio", "socket", "time", "cv2", "ardrone_autoland.cli"),
 }

@@ -11,8 +11,8 @@ import av
 import numpy as np
 import pytest
 
+from ardrone_autoland.h264 import H264Decoder
 from ardrone_autoland.protocol.pave import FrameType, PaveFrame, PaveFramer
-from ardrone_autoland.video import H264Decoder
 
 
 def load(fixtures_dir: Path, name: str) -> list[PaveFrame]:

@@ -10,6 +10,7 @@ import cv2
 import pytest
 
 from ardrone_autoland.drone import Drone
+from ardrone_autoland.h264 import H264Decoder
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Time
 from ardrone_autoland.protocol.pave import PaveFramer
@@ -19,7 +20,6 @@ from ardrone_autoland.sim.dynamics import DynamicsParams
 from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state
 from ardrone_autoland.sim.render import Renderer
 from ardrone_autoland.sim.scenario import Scenario
-from ardrone_autoland.video import H264Decoder
 
 # Faster take-off and landing than the 2.0's, so server tests stay short; the dynamics
 # themselves are tested in test_sim_dynamics.py.

@@ -11,13 +11,9 @@ import numpy as np
 import pytest
 
 from ardrone_autoland.geometry import camera_rotation_world, camera_tilt_from_navdata
+from ardrone_autoland.h264 import H264Decoder, H264Encoder, split_nal_units, strip_sei
 from ardrone_autoland.protocol.pave import FrameType, PaveFrame, PaveFramer
-from ardrone_autoland.sim.encoder import (
-    H264Encoder,
-    PaveVideoSource,
-    split_nal_units,
-    strip_sei,
-)
+from ardrone_autoland.sim.encoder import PaveVideoSource
 from ardrone_autoland.sim.render import (
     MarkerSpec,
     RenderEffects,
@@ -27,7 +23,6 @@ from ardrone_autoland.sim.render import (
     bottom_camera_rotation_world,
     front_camera_rotation_world,
 )
-from ardrone_autoland.video import H264Decoder
 from ardrone_autoland.vision.camera import CameraModel
 from ardrone_autoland.vision.corners import refine_corners_from_edges
 

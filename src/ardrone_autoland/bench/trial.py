@@ -171,8 +171,8 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
     """Fly one landing of ``scenario`` in virtual time with the ground-station core."""
     config = config or TrialConfig()
     from ardrone_autoland.config import make_detector
+    from ardrone_autoland.h264 import H264Decoder
     from ardrone_autoland.sim.video_out import RendererCache, VideoPipeline
-    from ardrone_autoland.video import H264Decoder
 
     params = scenario.dynamics
     dt = 1.0 / scenario.physics_rate_hz

@@ -34,13 +34,13 @@ import structlog
 from numpy.typing import NDArray
 
 from ardrone_autoland.geometry import CAM_TO_BODY, body_rotation_world, rot_z
+from ardrone_autoland.images import Image
 from ardrone_autoland.vision.camera import CameraModel
 from ardrone_autoland.vision.markers import marker_bits
 
 log = structlog.get_logger(__name__)
 
 FloatArray = NDArray[np.float64]
-Image = NDArray[np.uint8]
 
 # Columns: the front camera's axes in the body frame (x_cam = y_body right, y_cam = z_body
 # down, z_cam = x_body forward: it looks ahead, image up = drone up).

@@ -81,7 +81,7 @@ class VideoStats:
 
 def _default_decoder(gray: bool) -> FrameDecoder:
     # Imported here so that a client that never asks for video never loads PyAV.
-    from ardrone_autoland.video import H264Decoder
+    from ardrone_autoland.h264 import H264Decoder
 
     return H264Decoder(gray=gray)
 
