@@ -310,7 +310,8 @@ def landing_pad(config: LandingConfig) -> LandingPad | None:
     marker = config.marker
     if marker.pad == "none":
         return None
-    from ardrone_autoland.vision.markers import LandingPad, aruco_dictionary
+    from ardrone_autoland.vision.dictionaries import aruco_dictionary
+    from ardrone_autoland.vision.markers import LandingPad
 
     if marker.marker_id < 0:
         raise ConfigError(

@@ -100,7 +100,8 @@ def yaw_from_psi(psi_rad: float, offset_rad: float = 0.0) -> float:
 def body_rotation_world(yaw_rad: float, theta_rad: float = 0.0, phi_rad: float = 0.0) -> FloatArray:
     """Body-to-world rotation for world yaw and Parrot pitch/roll (the paper's eq. 10)."""
     roll, pitch = camera_tilt_from_navdata(theta_rad, phi_rad)
-    return camera_rotation_world(yaw_rad, roll, pitch) @ CAM_TO_BODY.T
+    rotation: FloatArray = camera_rotation_world(yaw_rad, roll, pitch) @ CAM_TO_BODY.T
+    return rotation
 
 
 def body_velocity_to_world(

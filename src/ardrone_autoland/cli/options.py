@@ -135,7 +135,7 @@ def check_output_path(output: Path, param_hint: str = "-o") -> None:
         raise click.BadParameter(f"{output}: {problem}", param_hint=param_hint)
 
 
-class FiniteFloat(click.ParamType):
+class FiniteFloat(click.ParamType[float]):
     """A float that is a number: click's FLOAT (and FloatRange) take ``nan`` and ``inf``,
     which no duration, rate or distance is. ``min_value`` / ``positive`` bound it."""
 
@@ -164,10 +164,10 @@ PORT = click.IntRange(1, 65535)
 BIND_PORT = click.IntRange(0, 65535)
 
 
-class _OptionalType(click.ParamType):
+class _OptionalType(click.ParamType[Any]):
     name = "value|none"
 
-    def __init__(self, kind: type | click.ParamType) -> None:
+    def __init__(self, kind: type | click.ParamType[Any]) -> None:
         self.kind = kind
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
@@ -227,7 +227,7 @@ def scenario_problem(scenario: Scenario) -> tuple[tuple[str, ...], str] | None:
 
 
 def _marker_id_problem(scenario: Scenario) -> tuple[tuple[str, ...], str] | None:
-    from ardrone_autoland.vision.markers import aruco_dictionary
+    from ardrone_autoland.vision.dictionaries import aruco_dictionary
 
     try:
         known = int(aruco_dictionary(scenario.marker_dictionary).bytesList.shape[0])
@@ -251,7 +251,8 @@ def scenario_from_options(values: Mapping[str, Any], base: Scenario | None = Non
             continue
         path = tuple(key[len(_PREFIX) :].split("__"))
         nested[path] = None if value is _NONE else value
-    return _replace_paths(scenario, nested)
+    built: Scenario = _replace_paths(scenario, nested)
+    return built
 
 
 def _replace_paths(obj: Any, values: dict[tuple[str, ...], Any]) -> Any:

@@ -181,6 +181,7 @@ def _series_row(r: dict[str, Any], start: float) -> tuple[float, dict[str, Any]]
 def plot_landing(s: dict[str, Any], *, title: str = "") -> Figure:
     """A matplotlib Figure in the style of the paper's Fig. 20, plus the ground track."""
     from matplotlib import pyplot as plt
+    from matplotlib.patches import Rectangle
 
     fig = plt.figure(figsize=(13, 9), layout="constrained")
     grid = fig.add_gridspec(4, 2, width_ratios=(2.2, 1.0))
@@ -240,9 +241,7 @@ def plot_landing(s: dict[str, Any], *, title: str = "") -> Figure:
             )
 
     half = s["marker_size_m"] / 2.0 * cm
-    track.add_patch(
-        plt.Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=1.5, color="k")
-    )
+    track.add_patch(Rectangle((-half, -half), 2 * half, 2 * half, fill=False, lw=1.5, color="k"))
     track.plot([v * cm for v in s["est_x"]], [v * cm for v in s["est_y"]], label="estimate")
     track.plot(
         [v * cm for v in s["vis_x"]], [v * cm for v in s["vis_y"]], ".", ms=3, label="vision"

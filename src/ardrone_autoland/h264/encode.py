@@ -139,5 +139,5 @@ class H264Encoder:
         return self._packets(self._codec.encode(None))
 
     @staticmethod
-    def _packets(packets: list[av.Packet]) -> list[tuple[bytes, bool]]:
+    def _packets(packets: list[av.Packet]) -> list[tuple[bytes, bool]]:  # type: ignore[type-arg]
         return [(strip_sei(bytes(p)), bool(p.is_keyframe)) for p in packets]

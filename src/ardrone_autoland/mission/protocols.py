@@ -7,8 +7,9 @@ from collections.abc import Awaitable, Sequence
 from typing import TYPE_CHECKING, Literal, Protocol, TypeVar
 
 if TYPE_CHECKING:
+    from ardrone_autoland.images import Image
     from ardrone_autoland.transport.navdata import NavdataSample
-    from ardrone_autoland.transport.video import Image, VideoFrame
+    from ardrone_autoland.transport.video import VideoFrame
     from ardrone_autoland.vision import MarkerObservation
 
 _T_co = TypeVar("_T_co", covariant=True)

@@ -33,7 +33,7 @@ def slots_builder(
     # stores, the interpreter's fast path), then becomes a ``cls``: a frozen dataclass's
     # own route, object.__setattr__ per field, costs ten times as much per field.
     twin = type(f"_{cls.__name__}Parts", cls.__bases__, {"__slots__": cls.__slots__})  # type: ignore[attr-defined]
-    if twin.__setattr__ is not object.__setattr__:
+    if getattr(twin, "__setattr__") is not object.__setattr__:  # noqa: B009 (a class attribute)
         raise TypeError(f"{cls.__name__}: a base class overrides __setattr__")
     scope: dict[str, Any] = {**(env or {}), "_new": object.__new__, "_twin": twin, "_cls": cls}
     body = ["    o = _new(_twin)"]

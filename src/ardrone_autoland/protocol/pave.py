@@ -178,7 +178,7 @@ def _is_later_header(current: tuple[Any, ...], candidate: tuple[Any, ...]) -> bo
     step = (candidate[_F_FRAME_NUMBER] - current[_F_FRAME_NUMBER]) % (1 << 32)
     if step == 0:
         return bool(candidate[_F_SLICE_INDEX] > current[_F_SLICE_INDEX])
-    return step <= _MAX_FRAME_NUMBER_STEP
+    return bool(step <= _MAX_FRAME_NUMBER_STEP)
 
 
 # (fixed-header fields, header_extra, payload) -> PaveFrame, straight from the unpacked

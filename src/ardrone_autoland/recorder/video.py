@@ -22,7 +22,7 @@ import numpy as np
 import structlog
 
 if TYPE_CHECKING:
-    from ardrone_autoland.transport.video import Image
+    from ardrone_autoland.images import Image
     from ardrone_autoland.vision import MarkerObservation
 
     # (image, receive time, detection to draw or None) on its way to the encoder thread.

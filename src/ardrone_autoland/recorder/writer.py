@@ -24,7 +24,7 @@ from ardrone_autoland.recorder.codec import (
 from ardrone_autoland.recorder.video import VideoWriter
 
 if TYPE_CHECKING:
-    from ardrone_autoland.transport.video import Image
+    from ardrone_autoland.images import Image
     from ardrone_autoland.vision import MarkerObservation
 
 log = structlog.get_logger(__name__)

@@ -33,10 +33,10 @@ from typing import TYPE_CHECKING, Any
 import structlog
 
 from ardrone_autoland.protocol import at
+from ardrone_autoland.protocol.navdata import CtrlState
 from ardrone_autoland.sim import navdata_out
 from ardrone_autoland.sim.commands import CommandState
 from ardrone_autoland.sim.dynamics import (
-    CtrlState,
     DynamicsParams,
     SimState,
     draw_trim_error,

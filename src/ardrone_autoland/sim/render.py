@@ -54,14 +54,18 @@ def bottom_camera_rotation_world(
 
     Equal to ``geometry.camera_rotation_world(yaw, *camera_tilt_from_navdata(theta, phi))``.
     """
-    return body_rotation_world(yaw_rad, theta_rad, phi_rad) @ CAM_TO_BODY
+    rotation: NDArray[np.float64] = body_rotation_world(yaw_rad, theta_rad, phi_rad) @ CAM_TO_BODY
+    return rotation
 
 
 def front_camera_rotation_world(
     yaw_rad: float, theta_rad: float = 0.0, phi_rad: float = 0.0
 ) -> FloatArray:
     """Front (horizontal) camera-to-world rotation, rigid to the body as well."""
-    return body_rotation_world(yaw_rad, theta_rad, phi_rad) @ FRONT_CAM_TO_BODY
+    rotation: NDArray[np.float64] = (
+        body_rotation_world(yaw_rad, theta_rad, phi_rad) @ FRONT_CAM_TO_BODY
+    )
+    return rotation
 
 
 def ardrone2_front_camera() -> CameraModel:
@@ -98,7 +102,9 @@ class MarkerSpec:
         printed marker), in the world frame, z = 0."""
         h = self.size_m / 2.0
         local = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
-        return local @ rot_z(self.yaw_rad).T + np.array([self.center_m[0], self.center_m[1], 0.0])
+        offset = np.array([self.center_m[0], self.center_m[1], 0.0])
+        corners: NDArray[np.float64] = local @ rot_z(self.yaw_rad).T + offset
+        return corners
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,7 +205,8 @@ class _Layer:
         )
         c, sn = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
         place = np.array([[c, -sn, self.centre_m[0]], [sn, c, self.centre_m[1]], [0.0, 0.0, 1.0]])
-        return place @ local
+        homography: NDArray[np.float64] = place @ local
+        return homography
 
 
 def _pyramid(image: Image, min_px: int) -> tuple[Image, ...]:

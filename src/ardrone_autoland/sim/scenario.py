@@ -22,7 +22,8 @@ import numpy as np
 from ardrone_autoland.sim.dynamics import DynamicsParams
 from ardrone_autoland.sim.render import DEFAULT_EFFECTS, MarkerSpec, RenderEffects, Scene
 from ardrone_autoland.sim.sensors import SensorParams
-from ardrone_autoland.vision.markers import LandingPad, aruco_dictionary
+from ardrone_autoland.vision.dictionaries import aruco_dictionary
+from ardrone_autoland.vision.markers import LandingPad
 
 # At 1 m the bottom camera sees about +-0.47 m across (320 px / fx 687.6); 2.5 m sideways
 # keeps the marker out of view up to about 5 m.

@@ -20,7 +20,8 @@ import numpy as np
 import structlog
 
 from ardrone_autoland.geometry import wrap_angle
-from ardrone_autoland.sim.dynamics import CtrlState, SimState, bounded_ou_step
+from ardrone_autoland.protocol.navdata import CtrlState
+from ardrone_autoland.sim.dynamics import SimState, bounded_ou_step
 
 log = structlog.get_logger(__name__)
 

@@ -25,8 +25,8 @@ from ardrone_autoland.recorder import to_jsonable
 from ardrone_autoland.view.model import ViewModel
 
 if TYPE_CHECKING:
+    from ardrone_autoland.images import Image
     from ardrone_autoland.mission import MissionUpdate, RecorderLike
-    from ardrone_autoland.transport.video import Image
     from ardrone_autoland.vision import MarkerObservation
 
 log = structlog.get_logger(__name__)

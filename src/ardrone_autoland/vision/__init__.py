@@ -14,12 +14,12 @@ from ardrone_autoland.vision.camera import (
     parse_ros_camera_info,
     save_camera,
 )
+from ardrone_autoland.vision.dictionaries import aruco_dictionary
 from ardrone_autoland.vision.markers import (
     LandingPad,
     MarkerDetector,
     MarkerObservation,
     PadMarker,
-    aruco_dictionary,
 )
 
 __all__ = [

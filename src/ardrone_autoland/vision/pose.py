@@ -379,7 +379,8 @@ def solve_with_attitude(
         d = obj[None, :, :] - centre[:, None, :]
         q = np.einsum("bji,bmj->bmi", r, d)  # R^T d
         proj = q[:, :, :2] / q[:, :, 2:3]
-        return ((proj - n[None]) * scale).reshape(len(p), -1)
+        residuals: FloatArray = ((proj - n[None]) * scale).reshape(len(p), -1)
+        return residuals
 
     steps = np.diag([1e-6, 1e-6, 1e-6, 1e-6])
     for _ in range(iterations):

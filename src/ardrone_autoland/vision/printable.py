@@ -16,8 +16,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from ardrone_autoland.vision.dictionaries import DictionarySpec, dictionary_label
-from ardrone_autoland.vision.markers import LandingPad, aruco_dictionary, marker_bits
+from ardrone_autoland.vision.dictionaries import DictionarySpec, aruco_dictionary, dictionary_label
+from ardrone_autoland.vision.markers import LandingPad, marker_bits
 
 
 @dataclass(frozen=True, slots=True)

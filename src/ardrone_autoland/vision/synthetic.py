@@ -55,7 +55,8 @@ def _floor_texture(rng: np.random.Generator, size_px: int) -> Image:
         small = rng.normal(0.0, 1.0, (n, n)).astype(np.float32)
         up = cv2.resize(small, (size_px, size_px), interpolation=cv2.INTER_CUBIC)
         acc += weight * np.asarray(up, dtype=np.float32)
-    return np.clip(110.0 + acc, 0, 255).astype(np.uint8)
+    floor: Image = np.clip(110.0 + acc, 0, 255).astype(np.uint8)
+    return floor
 
 
 class SyntheticCamera:
@@ -117,7 +118,8 @@ class SyntheticCamera:
                 [0.0, 0.0, 1.0],
             ]
         )
-        return k @ plane @ a
+        homography: NDArray[np.float64] = k @ plane @ a
+        return homography
 
     @staticmethod
     def _cell_px(
