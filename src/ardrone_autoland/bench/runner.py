@@ -13,6 +13,7 @@ import click
 import numpy as np
 
 from ardrone_autoland import clock
+from ardrone_autoland.bench.envelope import draw_envelope
 from ardrone_autoland.bench.trial import (
     TrialConfig,
     TrialResult,
@@ -44,6 +45,12 @@ class BenchSpec:
     """Tell the ground station the scenario's video latency (as ``fly --sim`` does unless
     the config sets ``[mission] video_latency_s``)."""
     processing_latency_s: float = 0.03
+    keep_start: tuple[str, ...] = ()
+    """Start fields (``trial.START_FIELDS``) the user set: they are not drawn per trial."""
+    navdata_full: bool = False
+    """Full navdata at ``navdata_full_rate_hz`` instead of the demo rate."""
+    randomize: str | None = None
+    """A named envelope (bench.envelope.ENVELOPES): each trial draws its drone from it."""
 
 
 def trial_seed(seed: int, index: int) -> int:
@@ -52,13 +59,26 @@ def trial_seed(seed: int, index: int) -> int:
 
 def trial_setup(spec: BenchSpec, seed: int, index: int) -> tuple[Scenario, TrialConfig]:
     """The scenario and ground-station config of trial ``index`` of a run with ``seed``."""
+    scenario, config, _ = trial_setup_drawn(spec, seed, index)
+    return scenario, config
+
+
+def trial_setup_drawn(
+    spec: BenchSpec, seed: int, index: int
+) -> tuple[Scenario, TrialConfig, dict[str, Any]]:
+    """:func:`trial_setup` and the parameters the envelope drew ({} without one)."""
     s = trial_seed(seed, index)
+    base: Scenario = spec.base
+    drawn: dict[str, Any] = {}
+    if spec.randomize is not None:
+        base, drawn = draw_envelope(spec.randomize, base, s)
     scenario = trial_scenario(
-        spec.base,
+        base,
         s,
         max_offset_m=spec.max_offset_m,
         height_range_m=spec.height_range_m,
         wind_m_s=spec.wind_m_s,
+        keep=spec.keep_start,
     )
     landing = config_from_dict(
         {
@@ -73,13 +93,17 @@ def trial_setup(spec: BenchSpec, seed: int, index: int) -> tuple[Scenario, Trial
     )
     landing = config_for_scenario(landing, scenario)
     if spec.assume_video_latency:
-        landing = with_video_latency(landing, scenario.video_latency_s)
+        # Under an envelope the ground station is told the nominal latency, not the draw:
+        # a user knows what the link usually does, not what it does in this flight.
+        assumed_s = spec.base.video_latency_s if drawn else scenario.video_latency_s
+        landing = with_video_latency(landing, assumed_s)
     config = TrialConfig(
         landing=landing,
         max_time_s=spec.max_time_s,
         processing_latency_s=spec.processing_latency_s,
+        navdata_full=spec.navdata_full,
     )
-    return scenario, config
+    return scenario, config, drawn
 
 
 def run_one(spec: BenchSpec, seed: int, index: int) -> TrialResult:
@@ -96,7 +120,11 @@ def one_thread() -> None:
 
 def _work(job: tuple[BenchSpec, int, int]) -> tuple[int, dict[str, Any]]:
     spec, seed, index = job
-    return index, run_one(spec, seed, index).summary()
+    scenario, config, drawn = trial_setup_drawn(spec, seed, index)
+    summary = run_trial(scenario, config).summary()
+    if spec.randomize is not None:
+        summary["drawn"] = drawn
+    return index, summary
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -138,8 +166,13 @@ def run_bench(
     *,
     progress: bool = True,
     worker_init: Callable[[], None] = one_thread,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     """Run ``trials`` trials on ``workers`` processes; the JSON-ready report.
+
+    With ``scheduler`` (a Dask scheduler address, ``tcp://host:8786``) the trials run on
+    that cluster instead (``workers`` is then only recorded). Each trial depends on its
+    seed and index only, so the results are the same whatever runs them.
 
     ``worker_init`` runs once in each worker process (and here, for one worker): a
     picklable top-level function, e.g. the CLI's, which also sets the log level.
@@ -150,8 +183,11 @@ def run_bench(
     jobs = [(spec, seed, i) for i in range(trials)]
     results: dict[int, dict[str, Any]] = {}
     pool = None
+    client: Any = None
     it: Iterator[tuple[int, dict[str, Any]]]
-    if workers <= 1:
+    if scheduler is not None:
+        client, it = _dask_results(scheduler, jobs, worker_init)
+    elif workers <= 1:
         worker_init()
         it = map(_work, jobs)
     else:
@@ -171,6 +207,8 @@ def run_bench(
         if pool is not None:
             pool.close()
             pool.join()
+        if client is not None:
+            client.close()
     wall = clock.monotonic_s() - start
     ordered = [results[i] for i in range(trials)]
     sim_time = sum(float(r["sim_time_s"]) for r in ordered)
@@ -178,6 +216,7 @@ def run_bench(
         "controller": spec.controller,
         "seed": seed,
         "workers": workers,
+        "scheduler": scheduler,
         **summarize(ordered),
         "wall_time_s": wall,
         "sim_time_s": sim_time,
@@ -189,3 +228,45 @@ def run_bench(
             {"index": i, "seed": trial_seed(seed, i), **r} for i, r in enumerate(ordered)
         ],
     }
+
+
+def _dask_results(
+    scheduler: str, jobs: list[tuple[BenchSpec, int, int]], worker_init: Callable[[], None]
+) -> tuple[Any, Iterator[tuple[int, dict[str, Any]]]]:
+    """Submit the jobs to a Dask cluster; its client and the results as they finish."""
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError as exc:  # the optional [cluster] extra
+        raise click.UsageError(
+            "--scheduler needs dask.distributed: pip install 'ardrone-autoland[cluster]'"
+        ) from exc
+    client = Client(scheduler)
+    client.run(worker_init)  # once per worker process, like the pool's initializer
+    futures = client.map(_work, jobs, pure=False)
+    return client, (future.result() for future in as_completed(futures))
+
+
+def spec_from_jsonable(data: dict[str, Any]) -> BenchSpec:
+    """The :class:`BenchSpec` of a report's ``spec`` block (``to_jsonable``'s inverse)."""
+    return _from_jsonable(BenchSpec, data)
+
+
+def _from_jsonable(cls: Any, data: Any) -> Any:
+    import dataclasses
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue  # a report older than the field: keep the default
+        tp, value = hints[f.name], data[f.name]
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and typing.get_origin(tp) is not tuple:
+            tp = args[0]  # X | None
+        if dataclasses.is_dataclass(tp) and isinstance(value, dict):
+            value = _from_jsonable(tp, value)
+        elif typing.get_origin(tp) is tuple and isinstance(value, list):
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        kwargs[f.name] = value
+    return cls(**kwargs)

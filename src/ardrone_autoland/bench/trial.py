@@ -433,6 +433,10 @@ def _result(
     )
 
 
+# The start fields the bench draws per trial; a user who sets one keeps it (``keep``).
+START_FIELDS = ("start_position_m", "start_yaw_rad", "start_airborne", "start_altitude_m")
+
+
 def trial_scenario(
     base: Scenario,
     seed: int,
@@ -440,9 +444,18 @@ def trial_scenario(
     max_offset_m: float = 1.0,
     height_range_m: tuple[float, float] = (1.0, 1.5),
     wind_m_s: float = 0.0,
+    keep: tuple[str, ...] = (),
 ) -> Scenario:
     """The bench's random start for trial ``seed``: up to ``max_offset_m`` from the marker,
-    at a height in ``height_range_m``, with a random yaw and wind direction."""
+    at a height in ``height_range_m``, with a random yaw and wind direction.
+
+    The fields named in ``keep`` (of :data:`START_FIELDS`: what the user set) keep the
+    base scenario's value; the draws are made all the same, so the others do not shift.
+    ``marker_in_view`` is the base's (the Scenario default, True, unless the user set it).
+    """
+    unknown = set(keep) - set(START_FIELDS)
+    if unknown:
+        raise ValueError(f"trial_scenario cannot keep {sorted(unknown)}")
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0xBE7C4]))
     r = max_offset_m * math.sqrt(float(rng.random()))
     a = 2 * math.pi * float(rng.random())
@@ -452,16 +465,17 @@ def trial_scenario(
     dyn = base.dynamics
     if wind_m_s > 0.0:
         dyn = replace(dyn, wind_m_s=(wind_m_s * math.cos(wind_dir), wind_m_s * math.sin(wind_dir)))
-    return replace(
-        base,
-        seed=seed,
-        start_position_m=(r * math.cos(a), r * math.sin(a), h),
-        start_yaw_rad=yaw,
-        start_airborne=True,
-        start_altitude_m=h,
-        marker_in_view=True,
-        dynamics=dyn,
-    )
+    drawn: dict[str, Any] = {
+        "start_position_m": (r * math.cos(a), r * math.sin(a), h),
+        "start_yaw_rad": yaw,
+        "start_airborne": True,
+        "start_altitude_m": h,
+    }
+    if "start_altitude_m" in keep and "start_position_m" not in keep:
+        drawn["start_position_m"] = (r * math.cos(a), r * math.sin(a), base.start_altitude_m)
+    for name in keep:
+        del drawn[name]
+    return replace(base, seed=seed, dynamics=dyn, **drawn)
 
 
 def trial_position_error(seed: int, max_error_m: float = 0.3) -> tuple[float, float]:

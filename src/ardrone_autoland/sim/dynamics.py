@@ -33,6 +33,12 @@ from ardrone_autoland.geometry import heading_to_world, wrap_angle
 
 # The protocol's enum, so that navdata building needs no conversion.
 from ardrone_autoland.protocol.navdata import CtrlState
+from ardrone_autoland.sim.latency import (
+    LatencyVariation,
+    LatencyWander,
+    varied_latency_s,
+    wander_step,
+)
 
 log = structlog.get_logger(__name__)
 
@@ -123,6 +129,15 @@ class DynamicsParams:
     command_latency_s: float = 0.1
     """Delay from a command reaching the server to the onboard controller acting on it
     (Wi-Fi + 30 ms firmware loop + command filtering; around 100 ms measured on the 2.0)."""
+    command_latency_walk_std_s: float = 0.0
+    """Stationary std of a random walk of the command latency within a flight (sim.latency;
+    0: constant)."""
+    command_latency_step_s: float = 0.0
+    """Largest random step of the command latency (redrawn in [0, step] at random times)."""
+    latency_walk_time_constant_s: float = 5.0
+    """Correlation time of that walk."""
+    latency_step_rate_hz: float = 0.2
+    """Mean rate of those steps."""
 
     # -- take-off, landing, ground --------------------------------------------------------
     takeoff_altitude_m: float = 1.0
@@ -157,6 +172,11 @@ class DynamicsParams:
     """Drain on the ground with electronics on."""
     battery_land_pct: float = 0.0
     """At or below this charge the drone lands on its own and refuses take-off."""
+    battery_thrust_sag: float = 0.0
+    """Fraction of the tilt and climb authority lost at an empty battery (linear in the
+    charge used; 0: none). A draining LiPo's voltage sag; Parrot does not publish it."""
+    battery_trim_sag_rad: float = 0.0
+    """Extra pitch trim error at an empty battery (linear in the charge used; 0: none)."""
 
     # -- link loss (used by link_lost_command) --------------------------------------------
     link_loss_timeout_s: float = 2.0
@@ -196,6 +216,8 @@ class SimState:
     gust_m_s: Vec2 = (0.0, 0.0)
     trim_error_rad: Vec2 = (0.0, 0.0)
     """(theta, phi) trim error of this flight, drawn at take-off."""
+    command_latency_wander: LatencyWander = LatencyWander()  # noqa: RUF009 (frozen value)
+    """The command latency's variation now (sim.latency)."""
 
     @classmethod
     def initial(
@@ -338,7 +360,9 @@ def _enqueue(state: SimState, command: ActuatorCommand, params: DynamicsParams) 
     newest = state.pending[-1][1] if state.pending else state.active
     if command == newest:
         return state
-    due_s = state.time_s + params.command_latency_s
+    due_s = state.time_s + varied_latency_s(params.command_latency_s, state.command_latency_wander)
+    if state.pending:  # a varying latency must not let a command overtake the one before
+        due_s = max(due_s, state.pending[-1][0])
     return replace(state, pending=(*state.pending, (due_s, command)))
 
 
@@ -480,7 +504,12 @@ def _integrate(
         phi_ref = _clip(-params.hover_gain_per_s * (v_right - d_right) / g, -emax, emax)
         yaw_rate_ref = 0.0
     else:
-        theta_ref = _clip(cmd.pitch, -1.0, 1.0) * emax + state.trim_error_rad[0]
+        used = 1.0 - battery / 100.0
+        theta_ref = (
+            _clip(cmd.pitch, -1.0, 1.0) * emax
+            + state.trim_error_rad[0]
+            + params.battery_trim_sag_rad * used
+        )
         phi_ref = _clip(cmd.roll, -1.0, 1.0) * emax + state.trim_error_rad[1]
         yaw_rate_ref = -_clip(cmd.yaw, -1.0, 1.0) * params.control_yaw_rad_s
 
@@ -507,6 +536,8 @@ def _integrate(
     theta = _lag(theta, theta_ref, dt_s, params.attitude_time_constant_s)
     phi = _lag(phi, phi_ref, dt_s, params.attitude_time_constant_s)
     yaw_rate = _lag(yaw_rate, yaw_rate_ref, dt_s, params.yaw_rate_time_constant_s)
+    if vz_ref > 0.0:  # a sagging battery climbs slower
+        vz_ref *= 1.0 - params.battery_thrust_sag * (1.0 - battery / 100.0)
     vz = _lag(vz, vz_ref, dt_s, params.vz_time_constant_s)
 
     if on_ground and vz <= 0.0:
@@ -528,6 +559,7 @@ def _integrate(
     ge = params.ground_effect_height_m
     closeness = _clip(1.0 - z / ge, 0.0, 1.0) if ge > 0.0 else 0.0
     authority = 1.0 - closeness * (1.0 - params.ground_effect_authority)
+    authority *= 1.0 - params.battery_thrust_sag * (1.0 - battery / 100.0)
     a_fwd = -g * math.tan(theta) * authority
     a_right = g * math.tan(phi) * authority
     ax_thrust, ay_thrust = heading_to_world(a_fwd, a_right, yaw)
@@ -587,6 +619,15 @@ def step(
     """
     if dt_s < 0.0:
         raise ValueError(f"dt_s must be >= 0, got {dt_s}")
+    variation = LatencyVariation(
+        params.command_latency_walk_std_s,
+        params.latency_walk_time_constant_s,
+        params.command_latency_step_s,
+        params.latency_step_rate_hz,
+    )
+    if variation.active:
+        wander = wander_step(state.command_latency_wander, variation, dt_s, rng)
+        state = replace(state, command_latency_wander=wander)
     state = _enqueue(state, command, params)
     n = max(1, math.ceil(dt_s / params.max_substep_s - 1e-9)) if dt_s > 0.0 else 0
     h = dt_s / n if n else 0.0

@@ -145,8 +145,14 @@ def initial_state(scenario: Scenario) -> SimState:
     position = scenario.start_position()
     if scenario.start_airborne:
         trim = draw_trim_error(scenario.dynamics, scenario.rng("trim"))
-        return SimState.hovering(position, scenario.start_yaw_rad, trim_error_rad=trim)
-    return SimState.initial(position, scenario.start_yaw_rad)
+        return SimState.hovering(
+            position,
+            scenario.start_yaw_rad,
+            battery_pct=scenario.start_battery_pct,
+            trim_error_rad=trim,
+        )
+    battery_pct = scenario.start_battery_pct
+    return SimState.initial(position, scenario.start_yaw_rad, battery_pct=battery_pct)
 
 
 def camera_pose(state: SimState, bottom: bool) -> tuple[tuple[float, float, float], Any]:

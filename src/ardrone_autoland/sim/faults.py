@@ -12,6 +12,12 @@ from typing import Protocol
 
 import numpy as np
 
+from ardrone_autoland.sim.latency import (
+    LatencyVariation,
+    LatencyWander,
+    varied_latency_s,
+    wander_step,
+)
 from ardrone_autoland.sim.scenario import Scenario
 
 
@@ -85,12 +91,26 @@ class VideoFaults:
         self.period_s = 1.0 / scenario.video_fps
         self.stall_until_s = -1.0
         self._u_corrupt = self._u_jitter = 0.0
+        d = scenario.dynamics
+        self._variation = LatencyVariation(
+            scenario.video_latency_walk_std_s,
+            d.latency_walk_time_constant_s,
+            scenario.video_latency_step_s,
+            d.latency_step_rate_hz,
+        )
+        self._wander = LatencyWander()
+        self._wander_rng = scenario.rng("video_latency") if self._variation.active else None
+        self._last_frame_s: float | None = None
 
     def next_frame(self, now_s: float) -> FrameFate:
         sc, stats = self.scenario, self.stats
         # Four draws per frame period whatever happens, in this order (see NavdataFaults).
         u_stall, u_drop, u_corrupt, u_jitter = self.rng.random(4)
         self._u_corrupt, self._u_jitter = float(u_corrupt), float(u_jitter)
+        if self._wander_rng is not None:
+            dt_s = 0.0 if self._last_frame_s is None else now_s - self._last_frame_s
+            self._wander = wander_step(self._wander, self._variation, dt_s, self._wander_rng)
+            self._last_frame_s = now_s
         if now_s < self.stall_until_s:
             stats.video_frames_stalled += 1
             return FrameFate.STALLED
@@ -117,7 +137,8 @@ class VideoFaults:
 
     def delay_s(self) -> float:
         sc = self.scenario
-        return sc.video_latency_s + sc.video_jitter_s * self._u_jitter
+        base_s = sc.video_latency_s + sc.video_jitter_s * self._u_jitter
+        return varied_latency_s(base_s, self._wander) if self._wander_rng is not None else base_s
 
 
 class AtFaultCounts(Protocol):

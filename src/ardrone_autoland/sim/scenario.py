@@ -46,6 +46,7 @@ class Scenario:
     start_yaw_rad: float = _knob(0.3, "start world yaw (counter-clockwise about marker z)")
     start_airborne: bool = _knob(False, "start hovering at --start-altitude-m instead of landed")
     start_altitude_m: float = _knob(1.0, "hover height when starting airborne")
+    start_battery_pct: float = _knob(100.0, "battery charge at the start (with battery sag)")
     marker_in_view: bool = _knob(
         True, f"False moves the start {OUT_OF_VIEW_OFFSET_M} m aside: marker not in view"
     )
@@ -85,6 +86,12 @@ class Scenario:
     physics_rate_hz: float = _knob(200.0, "fixed physics step rate of the server")
     video_fps: float = _knob(30.0, "video frames per second")
     video_gop: int = _knob(15, "frames between IDR frames (2.0 firmware: 15)")
+    camera_native_width_px: int = _knob(
+        0, "bottom camera sensor width; the frame is reduced to it and upscaled (0: stream size)"
+    )
+    camera_native_height_px: int = _knob(
+        0, "bottom camera sensor height (the 2.0: QVGA 320x240 streamed as 640x360; 0: stream)"
+    )
     com_watchdog_s: float = _knob(0.05, "silence after which state bit 30 (com watchdog) is set")
 
     # --- faults: AT channel (client -> drone) ----------------------------------------
@@ -105,6 +112,12 @@ class Scenario:
     # --- faults: video (drone -> client, TCP) ----------------------------------------
     video_latency_s: float = _knob(0.0, "extra delay of each video frame")
     video_jitter_s: float = _knob(0.0, "uniform random extra video delay, 0..jitter")
+    video_latency_walk_std_s: float = _knob(
+        0.0, "std of a random walk of the video latency within a flight (0: constant)"
+    )
+    video_latency_step_s: float = _knob(
+        0.0, "largest random step of the video latency (redrawn in [0, step] at random times)"
+    )
     video_stall_rate_hz: float = _knob(0.0, "mean rate of video stalls (no frames sent)")
     video_stall_s: float = _knob(0.5, "length of one video stall")
     video_disconnect_rate_hz: float = _knob(0.0, "mean rate at which the server drops video TCP")
@@ -131,6 +144,8 @@ class Scenario:
         ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name} must be positive")
+        if (self.camera_native_width_px > 0) != (self.camera_native_height_px > 0):
+            raise ValueError("set both camera_native_width_px and camera_native_height_px")
         if self.landing_pad:
             pad = self.pad()
             assert pad is not None

@@ -56,6 +56,24 @@ class SensorParams:
     psi_offset_rad: float = 0.0
     """Navdata psi = -(world yaw) + psi_offset_rad, the inverse of
     ``geometry.yaw_from_psi(psi, offset)``: the compass's heading of the marker frame."""
+    velocity_frame: str = "heading"
+    """Frame of the navdata vx, vy: "heading" (level, as the SDK guide's figures imply) or
+    "body" (tilted with the drone; the SDK does not say which, see docs/envelope.md)."""
+    velocity_scale: float = 1.0
+    """Scale error of the optical-flow velocities (vx, vy are multiplied by it)."""
+    sonar_outlier_prob: float = 0.0
+    """Probability a sonar reading is a spurious echo (uniform between min and max range)."""
+    sonar_dropout_prob: float = 0.0
+    """Probability a sonar reading is lost (the firmware repeats the last one; carpet)."""
+
+    def __post_init__(self) -> None:
+        if self.velocity_frame not in ("heading", "body"):
+            raise ValueError(
+                f"velocity_frame must be 'heading' or 'body', got {self.velocity_frame!r}"
+            )
+        for name in ("sonar_outlier_prob", "sonar_dropout_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be a probability in [0, 1]")
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +85,8 @@ class SensorState:
     psi_drift_rad: float = 0.0
     last_time_s: float | None = None
     """``state.time_s`` of the previous call (None: first call, no bias update)."""
+    last_altitude_m: float = 0.0
+    """The previous sonar reading (what a dropout repeats)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,6 +153,16 @@ def measure(
         state.altitude_m, flying, params, params.sonar_noise_m * float(noise[0])
     )
 
+    if flying and (params.sonar_outlier_prob > 0.0 or params.sonar_dropout_prob > 0.0):
+        # Drawn only when enabled, so the default stream of draws is unchanged.
+        u_drop, u_out, u_value = rng.random(3)
+        if u_drop < params.sonar_dropout_prob:
+            altitude = sensor_state.last_altitude_m
+        elif u_out < params.sonar_outlier_prob:
+            altitude = params.sonar_min_m + float(u_value) * (
+                params.sonar_max_m - params.sonar_min_m
+            )
+
     vx_w, vy_w, vz_w = state.velocity_m_s
     c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
     # Heading frame as in geometry.world_to_heading: forward = (-s, c), right = (c, s).
@@ -146,6 +176,9 @@ def measure(
         vx = v_fwd + bf + params.flow_noise_m_s * float(noise[1])
         vy = v_right + br + params.flow_noise_m_s * float(noise[2])
         vz = -vz_w + params.flow_noise_m_s * float(noise[3])
+        if params.velocity_frame == "body":
+            vx, vy = _heading_to_body(vx, vy, -vz_w, state.theta_rad, state.phi_rad)
+        vx, vy = vx * params.velocity_scale, vy * params.velocity_scale
 
     theta = state.theta_rad + params.attitude_noise_rad * float(noise[4])
     phi = state.phi_rad + params.attitude_noise_rad * float(noise[5])
@@ -170,6 +203,27 @@ def measure(
         emergency=state.emergency,
     )
     new_sensor_state = SensorState(
-        flow_bias_m_s=(bf, br), psi_drift_rad=psi_drift, last_time_s=state.time_s
+        flow_bias_m_s=(bf, br),
+        psi_drift_rad=psi_drift,
+        last_time_s=state.time_s,
+        last_altitude_m=altitude,
     )
     return reading, new_sensor_state
+
+
+def _heading_to_body(
+    v_fwd: float, v_right: float, v_down: float, theta_rad: float, phi_rad: float
+) -> tuple[float, float]:
+    """The body-frame x, y of a heading-frame (forward, right, down) velocity.
+
+    Body = heading rotated by pitch (theta, nose up) then roll (phi, right side down):
+    ``v_body = Rx(phi)^T Ry(theta)^T v_heading``.
+    """
+    ct, st = math.cos(theta_rad), math.sin(theta_rad)
+    cp, sp = math.cos(phi_rad), math.sin(phi_rad)
+    # Ry(theta)^T: undo the pitch.
+    x1 = ct * v_fwd - st * v_down
+    z1 = st * v_fwd + ct * v_down
+    # Rx(phi)^T: undo the roll.
+    y2 = cp * v_right + sp * z1
+    return x1, y2

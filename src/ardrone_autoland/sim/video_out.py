@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ardrone_autoland.sim.camera_model import sensor_view
 from ardrone_autoland.sim.encoder import PaveVideoSource
 from ardrone_autoland.sim.render import Renderer, Scene, ardrone2_front_camera
 from ardrone_autoland.sim.scenario import Scenario
@@ -76,7 +77,7 @@ class VideoPipeline:
         velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
         yaw_rate_rad_s: float = 0.0,
     ) -> NDArray[np.uint8]:
-        return self.renderers.get(bottom).render(
+        image = self.renderers.get(bottom).render(
             position_m,
             r_world_cam,
             effects=self.scenario.effects,
@@ -84,6 +85,7 @@ class VideoPipeline:
             yaw_rate_rad_s=yaw_rate_rad_s,
             rng=self._rng,
         )
+        return sensor_view(image, self.scenario, bottom)
 
     def frame(
         self,
