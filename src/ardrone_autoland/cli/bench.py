@@ -5,6 +5,14 @@ at a random height and yaw, and the controller is told the marker position with 
 of up to ``--marker-error-m``. Trials run in a process pool; trial ``i`` of seed ``S`` is
 the same flight whatever the number of workers, so a run repeats exactly.
 
+Every option acts, or is refused: a start option (``--start-position-m``, ``--start-yaw-rad``,
+``--start-airborne``, ``--start-altitude-m``) that the user sets replaces the random draw
+(and refuses ``--max-offset-m`` / ``--min-height-m`` / ``--max-height-m`` that would then
+draw nothing); two options for one knob (``--command-latency-ms`` and
+``--dynamics-command-latency-s``) must agree. ``--rerun report.json`` repeats a report,
+``--scheduler`` runs on a Dask cluster, ``--sweep`` runs a grid, ``--randomize`` draws each
+trial's drone from docs/envelope.md.
+
 Success = landed with the camera centre within 5 cm of the marker centre, upright, within
 the time limit (60 s), and not by an abort. ``final_error_m`` is taken over the trials
 that landed, ``landing_time_s`` over the successful ones (the paper's Table 1 reports the
@@ -237,7 +245,11 @@ def command(
             spec = spec_from_jsonable(report_in["spec"])
             trials, seed = int(report_in["trials"]), int(report_in["seed"])
         except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise click.UsageError(f"{rerun_path} is not a bench report: {exc}") from exc
+            if isinstance(exc, KeyError) and "sweep" in report_in:
+                raise click.UsageError(
+                    f"{rerun_path} is a sweep: re-run it with its --sweep options"
+                ) from exc
+            raise click.UsageError(f"{rerun_path} is not a bench report: {exc!r}") from exc
     else:
         spec = spec_from_options(
             ctx,

@@ -108,7 +108,10 @@ def scenario_options(func: F) -> F:
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         values = {k: kwargs.pop(k) for k in list(kwargs) if k.startswith(_PREFIX)}
-        kwargs["scenario"] = scenario_from_options(values)
+        try:
+            kwargs["scenario"] = scenario_from_options(values)
+        except ValueError as exc:  # a Scenario check: a clear error before anything runs
+            raise click.UsageError(str(exc)) from exc
         return func(*args, **kwargs)
 
     decorated: Any = wrapper
