@@ -33,6 +33,19 @@ SPECIAL: dict[str, tuple[list[str], list[str]]] = {
     "randomize": (["--randomize", "envelope"], []),
     "navdata_full": (["--navdata-full"], []),
     "min_height_m": (["--min-height-m", "1.2"], []),
+    "scenario__start_battery_pct": (["--start-battery-pct", "10"], []),
+    "scenario__dynamics__battery_land_pct": (["--dynamics-battery-land-pct", "99.9"], []),
+    "scenario__dynamics__max_substep_s": (["--dynamics-max-substep-s", "0.001"], []),
+    "scenario__effects__light_direction_rad": (
+        ["--effects-light-direction-rad", "1.0"],
+        ["--effects-light-gradient", "0.5"],
+    ),
+    "scenario__video_latency_step_s": (
+        ["--video-latency-step-s", "0.2"],
+        ["--dynamics-latency-step-rate-hz", "5"],
+    ),
+    "scenario__video_stall_rate_hz": (["--video-stall-rate-hz", "2"], []),
+    "scenario__video_disconnect_rate_hz": (["--video-disconnect-rate-hz", "2"], []),
     "max_time_s": (["--max-time-s", "2.5"], []),
     "scenario__start_position_m": (["--start-position-m", "0.3", "0.2", "0"], []),
     "scenario__start_airborne": (["--no-start-airborne"], []),
@@ -103,22 +116,34 @@ RUN_CONTROL = {
 # reason, and where they are shown to act.
 NOT_IN_2_S = {
     "trials": "the number of trials, not one trial: run_bench is handed it (fast test)",
-    "scenario__dynamics__takeoff_altitude_m": "the bench starts airborne; with --no-start-airborne",
-    "scenario__dynamics__takeoff_spinup_s": "the bench starts airborne",
-    "scenario__dynamics__takeoff_vz_m_s": "the bench starts airborne",
-    "scenario__dynamics__landing_vz_m_s": "TRANS_LANDING comes after 2 s (the land command)",
-    "scenario__dynamics__link_loss_timeout_s": "the ground station never goes 2 s silent",
-    "scenario__dynamics__link_loss_land_after_s": "the ground station never goes 2 s silent",
-    "scenario__dynamics__battery_drain_idle_pct_s": "drains only on the ground",
-    "scenario__dynamics__battery_land_pct": "at 100 % it takes hours to drain to it",
-    "scenario__dynamics__altitude_min_m": "the gaz floor is reached only near the end",
-    "scenario__dynamics__altitude_max_m": "the drone descends from 1-1.5 m",
-    "scenario__sensors__sonar_max_m": "the drone flies below 1.5 m",
+    "scenario__second_marker_id": "the core ignores a decoy once locked: "
+    "test_bench_trial::test_a_decoy_in_view_the_bench_lands_on_the_locked_marker",
+    "scenario__second_marker_position_m": "the decoy, as above",
+    "scenario__second_marker_size_m": "the decoy, as above",
+    "scenario__second_marker_yaw_rad": "the decoy, as above",
+    "scenario__dynamics__control_vz_max_m_s": "no gaz in the first 2 s (descent after centring)",
+    "scenario__dynamics__vz_time_constant_s": "no gaz in the first 2 s",
+    "scenario__dynamics__altitude_max_m": "no gaz in the first 2 s; the drone is below it",
+    "scenario__dynamics__altitude_min_m": "no gaz in the first 2 s",
+    "scenario__sensors__sonar_noise_m": "the height loop acts only in the descent, after 2 s",
     "scenario__sensors__sonar_min_m": "the drone is above 0.2 m in the first 2 s",
-    "scenario__dynamics__ground_effect_height_m": "the drone is above it in the first 2 s",
+    "scenario__sensors__sonar_max_m": "the drone flies below 1.5 m",
+    "scenario__dynamics__hover_drift_max_m_s": "the drift (std 1 cm/s) does not reach 3 cm/s",
+    "scenario__sensors__flow_bias_max_m_s": "the bias (std 1 cm/s) does not reach 5 cm/s",
+    "scenario__dynamics__takeoff_altitude_m": "the bench starts airborne: "
+    "tests/sim/test_sim_dynamics.py",
+    "scenario__dynamics__takeoff_spinup_s": "the bench starts airborne, as above",
+    "scenario__dynamics__takeoff_vz_m_s": "the bench starts airborne, as above",
+    "scenario__dynamics__landing_vz_m_s": "TRANS_LANDING comes after 2 s",
+    "scenario__dynamics__ground_effect_height_m": "the drone is above 0.3 m in the first 2 s",
     "scenario__dynamics__ground_effect_turbulence_m_s2": "the drone is above 0.2 m",
     "scenario__dynamics__ground_effect_authority": "the drone is above 0.2 m",
-    "scenario__pad_first_small_id": "only the ring's ids change; the core steers on the main",
+    "scenario__dynamics__battery_drain_flying_pct_s": "navdata reports whole %: 2 s drain < 1 %",
+    "scenario__dynamics__battery_drain_idle_pct_s": "drains only on the ground",
+    "scenario__dynamics__link_loss_timeout_s": "the ground station never goes 2 s silent: "
+    "tests/sim/test_sim_dynamics.py",
+    "scenario__dynamics__link_loss_land_after_s": "as above",
+    "scenario__com_watchdog_s": "the client sends every 30 ms: the watchdog never fires",
 }
 
 
@@ -160,7 +185,9 @@ def _capture(args: list[str], monkeypatch: pytest.MonkeyPatch) -> _Captured:
         raise _Captured(spec, trials, seed)
 
     monkeypatch.setattr(bench_cli, "run_bench", fake)
-    result = CliRunner().invoke(bench_cli.command, ["--max-time-s", "2", *args])
+    # Seed 10's trial 0 starts 0.26 m from the marker at 1.23 m: in view, so the vision
+    # options act within 2 s (a later --seed or --max-time-s wins).
+    result = CliRunner().invoke(bench_cli.command, ["--max-time-s", "2", "--seed", "10", *args])
     assert isinstance(result.exception, _Captured), (args, result.output, result.exception)
     return result.exception
 
@@ -219,8 +246,8 @@ def test_every_option_changes_a_2_s_trial(tmp_path: Path, monkeypatch: pytest.Mo
             unchanged.append(name)
         if not same and name in NOT_IN_2_S:
             changed_anyway.append(name)
-    assert unchanged == []
-    assert changed_anyway == []
+    assert unchanged == [], f"no effect in 2 s: {unchanged}"
+    assert changed_anyway == [], f"acts in 2 s after all: {changed_anyway}"
 
 
 def test_run_bench_is_what_the_cli_calls() -> None:
