@@ -28,7 +28,7 @@ from typing import Any, TypeVar
 import click
 
 from ardrone_autoland.config import field_doc, value_problem
-from ardrone_autoland.sim.scenario import Scenario
+from ardrone_autoland.sim.scenario import Scenario, replace_paths
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -251,20 +251,5 @@ def scenario_from_options(values: Mapping[str, Any], base: Scenario | None = Non
             continue
         path = tuple(key[len(_PREFIX) :].split("__"))
         nested[path] = None if value is _NONE else value
-    built: Scenario = _replace_paths(scenario, nested)
+    built: Scenario = replace_paths(scenario, nested)
     return built
-
-
-def _replace_paths(obj: Any, values: dict[tuple[str, ...], Any]) -> Any:
-    direct = {p[0]: v for p, v in values.items() if len(p) == 1}
-    groups: dict[str, dict[tuple[str, ...], Any]] = {}
-    for p, v in values.items():
-        if len(p) > 1:
-            groups.setdefault(p[0], {})[p[1:]] = v
-    for name, sub in groups.items():
-        direct[name] = _replace_paths(getattr(obj, name), sub)
-    for name, v in list(direct.items()):
-        current = getattr(obj, name)
-        if isinstance(current, tuple) and isinstance(v, tuple):
-            direct[name] = tuple(type(c)(x) for c, x in zip(current, v, strict=True))
-    return dataclasses.replace(obj, **direct) if direct else obj
