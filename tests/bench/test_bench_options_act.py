@@ -12,6 +12,8 @@ checks them instead.
 
 from __future__ import annotations
 
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -230,18 +232,28 @@ def test_every_option_changes_what_the_bench_runs(
     assert unchanged == []
 
 
+def _trial_summary(job: tuple[Any, int]) -> dict[str, Any]:
+    spec, seed = job
+    return run_trial(*trial_setup(spec, seed, 0)).summary()
+
+
 @pytest.mark.slow
 def test_every_option_changes_a_2_s_trial(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    def summary(args: list[str]) -> dict[str, Any]:
-        c = _capture(args, monkeypatch)
-        return run_trial(*trial_setup(c.spec, c.seed, 0)).summary()
-
-    cache: dict[tuple[str, ...], dict[str, Any]] = {}
+    # About 120 trials of 2 s: run on two processes (the specs are what run_bench sends).
+    walk = _walk(tmp_path)
+    jobs: dict[tuple[str, ...], tuple[Any, int]] = {}
+    for _, args, needs in walk:
+        for key in (tuple(needs), (*needs, *args)):
+            if key not in jobs:
+                c = _capture(list(key), monkeypatch)
+                jobs[key] = (c.spec, c.seed)
+    keys = list(jobs)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(2, mp_context=context, initializer=runner.one_thread) as pool:
+        summaries = dict(zip(keys, pool.map(_trial_summary, [jobs[k] for k in keys]), strict=True))
     unchanged, changed_anyway = [], []
-    for name, args, needs in _walk(tmp_path):
-        if tuple(needs) not in cache:
-            cache[tuple(needs)] = summary(needs)
-        same = summary([*needs, *args]) == cache[tuple(needs)]
+    for name, args, needs in walk:
+        same = summaries[(*needs, *args)] == summaries[tuple(needs)]
         if same and name not in NOT_IN_2_S:
             unchanged.append(name)
         if not same and name in NOT_IN_2_S:
