@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -33,7 +34,7 @@ def _leaf_keys(obj: object, prefix: str = "") -> set[str]:
     return keys
 
 
-def _flatten(data: dict, prefix: str = "") -> set[str]:
+def _flatten(data: dict[str, Any], prefix: str = "") -> set[str]:
     keys: set[str] = set()
     for k, v in data.items():
         if isinstance(v, dict):
@@ -208,7 +209,9 @@ def test_pad_defaults_are_the_vision_and_simulator_defaults() -> None:
         ({"pad": "nested", "marker_id": 0}, "marker.pad", "no 2x2 square"),
     ],
 )
-def test_a_pad_that_cannot_be_built_names_the_key(marker: dict, key: str, message: str) -> None:
+def test_a_pad_that_cannot_be_built_names_the_key(
+    marker: dict[str, Any], key: str, message: str
+) -> None:
     config = config_from_dict({"marker": marker})
     with pytest.raises(ConfigError, match=message) as info:
         landing_pad(config)

@@ -6,7 +6,7 @@ import asyncio
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pytest
 
@@ -28,6 +28,7 @@ from ardrone_autoland.recorder import FlightRecorder, read_flight, replay_flight
 from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.video_out import VideoPipeline
+from ardrone_autoland.vision import MarkerObservation
 
 
 def _reading(t: float, **kw: Any) -> NavReading:
@@ -244,12 +245,19 @@ def test_without_a_marker_id_the_marker_where_the_estimate_expects_it_is_chosen(
     observations = _decoy_observations()
     # From the drone (yaw 0.4), marker 0 is 4 cm ahead and 9 cm left, the decoy 8 cm
     # behind and 18 cm right: the same image gives whichever the estimate points at.
-    near_0 = select_observation(observations, marker_id=None, expected_fr_m=(0.0, -0.05))
-    near_7 = select_observation(observations, marker_id=None, expected_fr_m=(-0.1, 0.2))
+    near_0 = cast(
+        MarkerObservation,
+        select_observation(observations, marker_id=None, expected_fr_m=(0.0, -0.05)),
+    )
+    near_7 = cast(
+        MarkerObservation,
+        select_observation(observations, marker_id=None, expected_fr_m=(-0.1, 0.2)),
+    )
     assert near_0.marker_id == 0 and near_7.marker_id == 7
     assert near_0.camera_position_m == pytest.approx((0.1, 0.0, 1.0), abs=0.01)
     # A configured (or locked) id wins over any estimate; an absent one gives nothing.
-    assert select_observation(observations, marker_id=7, expected_fr_m=(0.0, 0.0)).marker_id == 7
+    locked = select_observation(observations, marker_id=7, expected_fr_m=(0.0, 0.0))
+    assert cast(MarkerObservation, locked).marker_id == 7
     assert select_observation(observations, marker_id=3, expected_fr_m=None) is None
     assert select_observation([], marker_id=None, expected_fr_m=None) is None
 
@@ -259,13 +267,14 @@ def test_the_core_locks_onto_the_first_marker_it_fuses() -> None:
     # The user's hint: the marker is right below the take-off point.
     core = _flying(config_from_dict({"mission": {"target_m": [0.0, 0.0]}}), psi_rad=0.4)
     assert core.marker_id is None
-    assert core._choose(observations, 101.0).marker_id == 0
+    assert cast(MarkerObservation, core._choose(observations, 101.0)).marker_id == 0
     assert core.marker_id == 0
     # The decoy alone (the landing marker out of view) is not steered on.
     assert core._choose([o for o in observations if o.marker_id == 7], 101.1) is None
     # A configured id is used from the start.
     core7 = _flying(config_from_dict({"marker": {"marker_id": 7}}))
-    assert core7.marker_id == 7 and core7._choose(observations, 101.0).marker_id == 7
+    assert core7.marker_id == 7
+    assert cast(MarkerObservation, core7._choose(observations, 101.0)).marker_id == 7
 
 
 @pytest.mark.slow

@@ -18,8 +18,7 @@ from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.control.types import EMERGENCY_COMMAND
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.mission import run_landing
-from ardrone_autoland.protocol.navdata import DroneState
-from ardrone_autoland.sim.dynamics import CtrlState
+from ardrone_autoland.protocol.navdata import CtrlState, DroneState
 from ardrone_autoland.sim.fake_drone import FakeDrone
 from ardrone_autoland.sim.scenario import Scenario
 

@@ -17,7 +17,7 @@ def test_every_public_name_resolves(name: str) -> None:
 
 def test_unknown_name_is_an_attribute_error() -> None:
     with pytest.raises(AttributeError, match="no_such_thing"):
-        _ = ardrone_autoland.no_such_thing  # type: ignore[attr-defined]
+        _ = ardrone_autoland.no_such_thing
 
 
 def test_cli_version_and_help() -> None:

@@ -27,7 +27,8 @@ def _report(tmp_path: Path, args: list[str], name: str = "r.json") -> dict[str, 
     out = tmp_path / name
     result = _bench([*args, "--json", str(out)])
     assert result.exit_code == 0, (result.output, result.exception)
-    return json.loads(out.read_text())
+    report: dict[str, Any] = json.loads(out.read_text())
+    return report
 
 
 def test_no_new_option_gives_the_results_of_before(tmp_path: Path) -> None:

@@ -251,4 +251,5 @@ def test_every_option_changes_a_2_s_trial(tmp_path: Path, monkeypatch: pytest.Mo
 
 
 def test_run_bench_is_what_the_cli_calls() -> None:
-    assert bench_cli.run_bench is runner.run_bench
+    # run_bench is imported, not re-exported, by the CLI module: the test looks at that binding.
+    assert bench_cli.run_bench is runner.run_bench  # type: ignore[attr-defined]

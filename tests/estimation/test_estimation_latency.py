@@ -12,7 +12,9 @@ from ardrone_autoland.estimation import latency as lat
 P = lat.LatencyParams()
 
 
-def _flight(latency_s: float, yaw_offset_rad: float = 0.0, speed: float = 0.3):
+def _flight(
+    latency_s: float, yaw_offset_rad: float = 0.0, speed: float = 0.3
+) -> lat.LatencySamples:
     """Navdata at 15 Hz (compass frame) and fixes at 30 fps received latency_s late."""
     rng = np.random.default_rng(1)
     samples = lat.LatencySamples()

@@ -349,7 +349,8 @@ def test_a_second_sim_on_the_same_ports_is_a_one_line_error() -> None:
 
 
 def test_finite_float_refuses_what_click_float_takes() -> None:
-    assert math.isnan(click.FLOAT.convert("nan", None, None))
+    # click converts the command line's strings; its stub types the value as a number.
+    assert math.isnan(click.FLOAT.convert("nan", None, None))  # type: ignore[arg-type]
     with pytest.raises(click.BadParameter):
         FiniteFloat().convert("nan", None, None)
     assert FiniteFloat(0.0).convert("0", None, None) == 0.0

@@ -18,8 +18,7 @@ import pytest
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.errors import DroneRebootedError, LinkLostError
 from ardrone_autoland.mission import run_landing
-from ardrone_autoland.protocol.navdata import DroneState
-from ardrone_autoland.sim.dynamics import CtrlState
+from ardrone_autoland.protocol.navdata import CtrlState, DroneState
 from ardrone_autoland.sim.fake_drone import FakeDrone
 from ardrone_autoland.sim.scenario import Scenario
 

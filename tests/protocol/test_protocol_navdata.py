@@ -198,7 +198,7 @@ def test_si_values_of_the_other_blocks(capture: bytes, packet: Navdata) -> None:
     assert alt.altitude_ref_m == 0.0 and alt.altitude_vz_m_s == 0.0
     pres = packet.option(nd.PressureRaw)
     assert pres is not None
-    assert (pres.temperature_c, pres.pressure_pa) == (pytest.approx(43.5), 101586)
+    assert pres.temperature_c == pytest.approx(43.5) and pres.pressure_pa == 101586
     mag = packet.option(nd.Magneto)
     assert mag is not None
     # Degrees on the wire: the fusion heading is within 0.001 deg of the demo psi (1.933).

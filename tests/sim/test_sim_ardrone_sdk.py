@@ -79,7 +79,9 @@ def test_sdk_decoder_reads_the_real_capture_and_our_stream_alike(
 
 
 @pytest.fixture
-def autoland_sim(start_autoland_sim: Callable[..., Any]) -> subprocess.Popen[str]:
+def autoland_sim(
+    start_autoland_sim: Callable[..., tuple[subprocess.Popen[str], str]],
+) -> subprocess.Popen[str]:
     # Stopped with Ctrl-C at teardown, as a user would (the fixture factory does it).
     proc, line = start_autoland_sim("--host", HOST, "--duration-s", "60")
     assert "at 5556/udp navdata 5554/udp video 5555/tcp" in line

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from ardrone_autoland.geometry import world_to_heading
+from ardrone_autoland.protocol.navdata import CtrlState
 from ardrone_autoland.sim.dynamics import (
     GRAVITY_M_S2,
     HOVER_COMMAND,
     LAND_COMMAND,
     ActuatorCommand,
-    CtrlState,
     DynamicsParams,
     SimState,
     link_lost_command,

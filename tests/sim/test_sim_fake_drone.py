@@ -11,9 +11,10 @@ import pytest
 
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.h264 import H264Decoder
+from ardrone_autoland.images import Image
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import CtrlState, Demo, DroneState, Time
-from ardrone_autoland.protocol.pave import PaveFramer
+from ardrone_autoland.protocol.pave import PaveFrame, PaveFramer
 from ardrone_autoland.sim import video_out
 from ardrone_autoland.sim.commands import CommandState
 from ardrone_autoland.sim.dynamics import DynamicsParams
@@ -236,6 +237,11 @@ LINK = DynamicsParams(
 )
 
 
+def _ctrl_state(drone: FakeDrone) -> CtrlState:
+    # A call, not the attribute: mypy would keep an assert's narrowing across the awaits.
+    return drone.truth.ctrl_state
+
+
 @pytest.mark.parametrize(
     "fake_drone",
     [Scenario(dynamics=LINK, start_airborne=True, start_altitude_m=0.8)],
@@ -255,10 +261,10 @@ async def test_link_loss_hovers_then_lands(fake_drone: FakeDrone, raw_client: ty
         demos = [n.demo for n in states if n.demo is not None]
         assert any(d.ctrl_state is CtrlState.HOVERING for d in demos)
         for _ in range(60):
-            if fake_drone.truth.ctrl_state is CtrlState.LANDED:
+            if _ctrl_state(fake_drone) is CtrlState.LANDED:
                 break
             await asyncio.sleep(0.05)
-        assert fake_drone.truth.ctrl_state is CtrlState.LANDED
+        assert _ctrl_state(fake_drone) is CtrlState.LANDED
         assert fake_drone.truth.position_m[2] == 0.0
 
 
@@ -327,9 +333,11 @@ async def test_ports_are_ephemeral_and_distinct() -> None:
 # --- video -------------------------------------------------------------------------------
 
 
-async def _read_frames(reader: asyncio.StreamReader, n: int, timeout_s: float = 5.0) -> list:
+async def _read_frames(
+    reader: asyncio.StreamReader, n: int, timeout_s: float = 5.0
+) -> list[PaveFrame]:
     framer = PaveFramer()
-    frames: list = []
+    frames: list[PaveFrame] = []
     async with asyncio.timeout(timeout_s):
         while len(frames) < n:
             data = await reader.read(65536)
@@ -339,7 +347,7 @@ async def _read_frames(reader: asyncio.StreamReader, n: int, timeout_s: float = 
     return frames
 
 
-def _decode(frames: list) -> list:
+def _decode(frames: list[PaveFrame]) -> list[Image]:
     decoder = H264Decoder()
     return [image for f in frames for image in decoder.decode(f)]
 
@@ -372,7 +380,7 @@ async def test_video_is_the_bottom_or_front_camera_one_client_at_a_time(
             )
             corners, ids, _ = detector.detectMarkers(bottom[-1])
             assert ids is not None and 0 in ids.ravel()
-            centre = corners[list(ids.ravel()).index(0)][0].mean(axis=0)
+            centre = corners[ids.ravel().tolist().index(0)][0].mean(axis=0)
             assert centre == pytest.approx([315.5, 185.5], abs=4.0)
 
             client.send(at.Config("video:video_channel", "0"), at.Ctrl(5, 0))

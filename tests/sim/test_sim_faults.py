@@ -18,7 +18,7 @@ from ardrone_autoland.cli.options import scenario_options
 from ardrone_autoland.errors import NavdataError
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol.navdata import Time, parse_navdata
-from ardrone_autoland.protocol.pave import PaveFramer
+from ardrone_autoland.protocol.pave import PaveFrame, PaveFramer
 from ardrone_autoland.sim import dynamics, sensors
 from ardrone_autoland.sim.dynamics import DynamicsParams, SimState
 from ardrone_autoland.sim.fake_drone import FakeDrone, camera_pose, initial_state, markers_of
@@ -27,12 +27,14 @@ from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorParams, SensorState
 from ardrone_autoland.sim.video_out import VideoPipeline
 from ardrone_autoland.vision.camera import CameraModel
-from ardrone_autoland.vision.markers import MarkerDetector
+from ardrone_autoland.vision.markers import MarkerDetector, MarkerObservation
 
 FULL = (at.Config("general:navdata_demo", "FALSE"), at.Ctrl(5, 0))
 
 
-async def _collect(scenario: Scenario, raw_client: type, duration_s: float = 0.7) -> tuple:
+async def _collect(
+    scenario: Scenario, raw_client: type, duration_s: float = 0.7
+) -> tuple[list[tuple[float, bytes]], int, FakeDrone]:
     """Full-rate navdata for ``duration_s``: (received datagrams, packets built)."""
     async with FakeDrone(scenario=scenario) as drone, raw_client(drone) as client:
         client.subscribe()
@@ -123,7 +125,7 @@ async def test_navdata_latency_and_jitter(raw_client: type) -> None:
 
 
 async def test_same_seed_same_loss_pattern(raw_client: type) -> None:
-    def seqs(received: list) -> set[int]:
+    def seqs(received: list[tuple[float, bytes]]) -> set[int]:
         return {parse_navdata(d).sequence for _, d in received}
 
     runs = [
@@ -310,7 +312,7 @@ STILL = Scenario(
 
 @dataclasses.dataclass
 class _Video:
-    frames: list
+    frames: list[PaveFrame]
     arrival_s: list[float]  # loop time of each frame's arrival, minus the drone's start
     eof_s: float | None  # when the server closed the connection, same clock
     resyncs: int
@@ -449,7 +451,7 @@ def test_landing_pad_knob_renders_the_vision_pad_where_the_truth_puts_it() -> No
     pipeline = VideoPipeline(sc)
     r = camera_pose(initial_state(sc), True)[1]
 
-    def seen(z: float) -> tuple[set[int], list]:
+    def seen(z: float) -> tuple[set[int], list[MarkerObservation]]:
         image = pipeline.render((0.004, -0.003, z), r, True)
         return {i for i, _ in detector.detect_corners(image)}, detector.detect(image)
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from ardrone_autoland.geometry import yaw_from_psi
-from ardrone_autoland.sim.dynamics import CtrlState, SimState
+from ardrone_autoland.protocol.navdata import CtrlState
+from ardrone_autoland.sim.dynamics import SimState
 from ardrone_autoland.sim.sensors import (
     SensorParams,
     SensorReading,

@@ -4,6 +4,7 @@ each changes what the fake drone produces, and its default changes nothing."""
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -124,7 +125,7 @@ def test_battery_sag_slows_the_climb_and_trims_the_pitch() -> None:
     assert state.theta_rad > 0.03
 
 
-def _tilted(**kw: float) -> SimState:
+def _tilted(**kw: Any) -> SimState:
     base = SimState.hovering((0.0, 0.0, 1.0), 0.0)
     return dataclasses.replace(base, velocity_m_s=(0.0, 0.5, -0.3), **kw)
 

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import cast
 
 import pytest
 import structlog.testing
@@ -696,7 +697,7 @@ async def test_drone_frames_from_video_port(fixtures_dir: Path) -> None:
 
 
 def _emergency_refs(peer: FakePeer) -> list[Received]:
-    return [r for r in peer.of_type(at.Ref) if r.command.emergency]  # type: ignore[attr-defined]
+    return [r for r in peer.of_type(at.Ref) if cast(at.Ref, r.command).emergency]
 
 
 async def test_clear_emergency_toggles_once_when_landed_and_still() -> None:
@@ -709,12 +710,12 @@ async def test_clear_emergency_toggles_once_when_landed_and_still() -> None:
         assert monotonic_s() - t0 >= 0.2  # it waited to see the drone still first
         assert not peer.state & DroneState.EMERGENCY
         await asyncio.sleep(0.1)  # a few keepalives after the change
-        refs = [r.command for r in peer.of_type(at.Ref)]
-        assert not any(r.takeoff for r in refs)  # type: ignore[attr-defined]
+        refs = [cast(at.Ref, r.command) for r in peer.of_type(at.Ref)]
+        assert not any(r.takeoff for r in refs)
         first = _emergency_refs(peer)[0]
         # One rising edge: the bit is held, then dropped, never raised again.
         after = [r for r in peer.of_type(at.Ref) if r.seq > first.seq]
-        bits = [bool(r.command.emergency) for r in after]  # type: ignore[attr-defined]
+        bits = [bool(cast(at.Ref, r.command).emergency) for r in after]
         assert bits.count(True) < len(bits) and True not in bits[bits.index(False) :]
         assert not await drone.clear_emergency()  # not in emergency: nothing to do
 

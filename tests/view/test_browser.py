@@ -18,7 +18,7 @@ PHASES = {"APPROACH", "SEARCH", "CENTER", "ALIGN", "DESCEND", "TOUCHDOWN"}
 
 def _sample(page: Any) -> dict[str, Any]:
     """What the numbers panel shows, read in one go."""
-    return page.evaluate(
+    sample: dict[str, Any] = page.evaluate(
         """() => ({
             t_s: document.getElementById('num-t').dataset.tS,
             x: document.getElementById('num-x').textContent,
@@ -28,6 +28,7 @@ def _sample(page: Any) -> dict[str, Any]:
             phase: document.getElementById('phase').textContent,
         })"""
     )
+    return sample
 
 
 def _ticks_by_time(records: list[dict[str, Any]]) -> dict[float, dict[str, Any]]:

@@ -185,7 +185,7 @@ async def test_clients_beyond_the_cap_are_refused_and_garbage_is_ignored() -> No
 async def test_view_sink_writes_the_same_flight_file_as_the_recorder_alone(tmp_path: Path) -> None:
     est = {"time_s": 1.0, "position_m": [0.1, 0.0, 1.0], "velocity_m_s": [0, 0, 0],
            "yaw_rad": 0.0, "position_std_m": [0.1, 0.1, 0.1], "last_fix_s": None}  # fmt: skip
-    records = [
+    records: list[tuple[str, float, dict[str, Any]]] = [
         ("start", 1.0, {"position_m": (0.0, 0.0, 1.0)}),
         ("phase", 1.0, {"previous": "takeoff", "phase": "APPROACH"}),
         ("tick", 1.01, {"estimate": est, "controller": {"phase": "APPROACH"}}),

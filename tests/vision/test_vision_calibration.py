@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
 import pytest
 
 from ardrone_autoland.errors import CalibrationError
+from ardrone_autoland.images import Image
 from ardrone_autoland.vision.calibration import (
     ViewSelector,
     calibrate_chessboard,
@@ -22,20 +24,22 @@ from ardrone_autoland.vision.calibration import (
 # -a=1, 11 px corner half-window): fx = fy ~ 536.1, cx ~ 342.4, cy ~ 235.6, RMS ~ 0.4 px.
 SAMPLE = {"fx": 536.1, "cx": 342.4, "cy": 235.6}
 
+Photos = list[tuple[str, Image]]
+
 
 @pytest.fixture(scope="module")
-def photos(fixtures_dir: Path) -> list[tuple[str, np.ndarray]]:
+def photos(fixtures_dir: Path) -> Photos:
     files = sorted((fixtures_dir / "chessboard").glob("left*.jpg"))
     assert len(files) == 13
-    out = []
+    out: Photos = []
     for f in files:
         img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
         assert img is not None, f
-        out.append((f.stem, img))
+        out.append((f.stem, cast(Image, img)))  # IMREAD_GRAYSCALE: 8-bit
     return out
 
 
-def test_sample_settings_reproduce_opencvs_calibration(photos: list) -> None:
+def test_sample_settings_reproduce_opencvs_calibration(photos: Photos) -> None:
     result = calibrate_chessboard(photos, (9, 6), 0.025, window_px=11, fix_aspect_ratio=True)
     cam = result.camera
     assert (cam.width_px, cam.height_px) == (640, 480)
@@ -54,7 +58,7 @@ def test_sample_settings_reproduce_opencvs_calibration(photos: list) -> None:
     assert left02.min_square_px == min(v.min_square_px for v in result.views)
 
 
-def test_smaller_window_does_better_and_has_no_outlier(photos: list) -> None:
+def test_smaller_window_does_better_and_has_no_outlier(photos: Photos) -> None:
     result = calibrate_chessboard(photos, (9, 6), 0.025, window_px=5)
     assert result.rms_px < 0.25
     assert result.outliers == ()
@@ -72,7 +76,7 @@ def test_smaller_window_does_better_and_has_no_outlier(photos: list) -> None:
     assert result.coverage_grid[2:4, 3:6].all()
 
 
-def test_report_lists_views_outliers_coverage_and_std(photos: list) -> None:
+def test_report_lists_views_outliers_coverage_and_std(photos: Photos) -> None:
     result = calibrate_chessboard(photos, (9, 6), 0.025, window_px=11)
     text = format_report(result)
     for needle in (
@@ -88,7 +92,7 @@ def test_report_lists_views_outliers_coverage_and_std(photos: list) -> None:
         assert needle in text
 
 
-def test_board_not_found_and_too_few_views(photos: list) -> None:
+def test_board_not_found_and_too_few_views(photos: Photos) -> None:
     blank = np.full((480, 640), 200, np.uint8)
     result = calibrate_chessboard([*photos[:5], ("blank", blank)], window_px=5)
     assert result.not_found == ("blank",)
@@ -99,7 +103,7 @@ def test_board_not_found_and_too_few_views(photos: list) -> None:
     assert find_chessboard(blank) is None
 
 
-def test_view_selector_keeps_sharp_diverse_views(photos: list) -> None:
+def test_view_selector_keeps_sharp_diverse_views(photos: Photos) -> None:
     sel = ViewSelector((9, 6))
     kept = [name for name, img in photos if sel.consider(img).accepted]
     assert len(kept) >= 11  # the sample photos are all different views
@@ -112,7 +116,7 @@ def test_view_selector_keeps_sharp_diverse_views(photos: list) -> None:
     fresh = ViewSelector((9, 6))
     for _, im in photos[:4]:
         fresh.consider(im)
-    blurred = cv2.GaussianBlur(photos[6][1], (0, 0), 2.5)
+    blurred = cast(Image, cv2.GaussianBlur(photos[6][1], (0, 0), 2.5))
     decision = fresh.consider(blurred)
     assert not decision.accepted and "blurred" in decision.reason
     # No board at all.
@@ -122,11 +126,12 @@ def test_view_selector_keeps_sharp_diverse_views(photos: list) -> None:
     assert result.camera.fx_px == pytest.approx(SAMPLE["fx"], rel=0.02)
 
 
-def test_sharpness_falls_with_blur(photos: list) -> None:
+def test_sharpness_falls_with_blur(photos: Photos) -> None:
     img = photos[0][1]
     corners = find_chessboard(img)
     assert corners is not None
     values = [
-        sharpness(cv2.GaussianBlur(img, (0, 0), s) if s else img, corners) for s in (0, 1, 2, 3)
+        sharpness(cast(Image, cv2.GaussianBlur(img, (0, 0), s)) if s else img, corners)
+        for s in (0, 1, 2, 3)
     ]
     assert all(a > b for a, b in itertools.pairwise(values))

@@ -284,7 +284,7 @@ def test_marker_cli_writes_the_exact_physical_size(
     side_mm = 1000 * size_m
     # The black square is exactly the size asked for, centred in a quiet zone of two
     # cells (at least 10 mm) on each side; the caption goes below it.
-    assert (x1 - x0, y1 - y0) == (pytest.approx(side_mm, abs=1e-3),) * 2
+    assert (x1 - x0, y1 - y0) == pytest.approx((side_mm, side_mm), abs=1e-3)
     quiet = max(2 * side_mm / 7, 10.0)
     assert x0 == pytest.approx(quiet, abs=1e-3) and w_mm - x1 == pytest.approx(quiet, abs=1e-3)
     assert y0 == pytest.approx(quiet, abs=1e-3) and h_mm > y1 + quiet

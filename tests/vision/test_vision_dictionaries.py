@@ -7,6 +7,7 @@ gboriginal.png``, 35 markers of ``tutorial_dict.yml``); see ../shared/fixtures/R
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
@@ -14,7 +15,9 @@ import pytest
 from click.testing import CliRunner
 
 from ardrone_autoland.cli import main
-from ardrone_autoland.config import ConfigError, config_from_dict
+from ardrone_autoland.config import config_from_dict
+from ardrone_autoland.errors import ConfigError
+from ardrone_autoland.images import Image
 from ardrone_autoland.vision import CameraModel, LandingPad, MarkerDetector, aruco_dictionary
 from ardrone_autoland.vision.dictionaries import dictionary_label, predefined_names
 from ardrone_autoland.vision.printable import marker_sheet, sheet_raster
@@ -94,7 +97,7 @@ def test_yaml_file_poses_all_35_markers_of_the_grid_board(real: Path) -> None:
     d = aruco_dictionary(path)
     assert (d.markerSize, d.bytesList.shape[0]) == (6, 35)
     assert aruco_dictionary(str(path)).bytesList.tobytes() == d.bytesList.tobytes()
-    img = cv2.imread(str(real / "gboriginal.png"))
+    img = cast(Image, cv2.imread(str(real / "gboriginal.png")))  # a PNG: 8-bit BGR
     # The camera's calibration is not known: a plausible pinhole (the poses are checked
     # against each other, not against a ground truth).
     cam = CameraModel(width_px=640, height_px=480, fx_px=600, fy_px=600, cx_px=319.5, cy_px=239.5)
@@ -124,7 +127,7 @@ def test_marker_cli_prints_a_custom_dictionary_marker_that_decodes(
     args = ["marker", "--dictionary", str(path), "--id", "12", "--size-m", "0.05", "-o", str(out)]
     res = CliRunner().invoke(main, [*args, "--dpi", "200"])
     assert res.exit_code == 0, res.output
-    img = cv2.imread(str(out), cv2.IMREAD_GRAYSCALE)
+    img = cast(Image, cv2.imread(str(out), cv2.IMREAD_GRAYSCALE))
     det = cv2.aruco.ArucoDetector(aruco_dictionary(path), cv2.aruco.DetectorParameters())
     _, ids, _ = det.detectMarkers(img)
     assert ids is not None and ids.ravel().tolist() == [12]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import cast
 
 import cv2
 import numpy as np
@@ -48,7 +49,8 @@ def setup(fixtures_dir: Path) -> Setup:
     for name in PHOTOS:
         img = cv2.imread(str(real / name))
         assert img is not None
-        pose = charuco_board_pose(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cam, board)
+        gray = cast(NDArray[np.uint8], cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+        pose = charuco_board_pose(gray, cam, board)
         assert pose is not None and pose.reprojection_error_px < 0.3 and pose.corners == 24
         shots.append((np.asarray(img, np.uint8), pose))
     return cam, board, shots
@@ -179,4 +181,5 @@ def test_an_ambiguous_observation_survives_the_flight_log(setup: Setup) -> None:
     assert back.ambiguous and back.alternative_position_m == obs[0].alternative_position_m
     assert back.ambiguity_m == pytest.approx(obs[0].ambiguity_m)
     assert back.alternative_r_world_cam is not None
-    np.testing.assert_allclose(back.alternative_r_world_cam, obs[0].alternative_r_world_cam)
+    expected = cast(NDArray[np.float64], obs[0].alternative_r_world_cam)
+    np.testing.assert_allclose(back.alternative_r_world_cam, expected)
