@@ -166,7 +166,8 @@ class ClientCommands:
         self._seq = 0
         self._next_keepalive_s = 0.0
 
-    def _send(self, now_s: float, commands: list[at.AtCommand]) -> None:
+    def send(self, now_s: float, commands: list[at.AtCommand]) -> None:
+        """Encode ``commands`` with the next sequence numbers and send them now."""
         encoded = []
         for command in commands:
             self._seq += 1
@@ -182,11 +183,11 @@ class ClientCommands:
 
     def set_pcmd(self, pcmd: at.Pcmd, now_s: float) -> None:
         self.pcmd, self._pcmd_set_s = pcmd, now_s
-        self._send(now_s, [pcmd])
+        self.send(now_s, [pcmd])
 
     def set_fly(self, fly: bool, now_s: float) -> None:
         self.fly = fly
-        self._send(now_s, self._state(now_s))
+        self.send(now_s, self._state(now_s))
 
     def takeoff(self, now_s: float) -> None:
         self._emergency_until_s = -math.inf
@@ -213,7 +214,7 @@ class ClientCommands:
 
     def keepalive(self, now_s: float) -> None:
         if now_s >= self._next_keepalive_s - 1e-12:
-            self._send(now_s, self._state(now_s))
+            self.send(now_s, self._state(now_s))
             self._next_keepalive_s += KEEPALIVE_PERIOD_S
             if self._next_keepalive_s < now_s:
                 self._next_keepalive_s = now_s + KEEPALIVE_PERIOD_S

@@ -239,7 +239,7 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
                 last = core.last_nav
                 client.emergency(now_s, bool(last.emergency) if last is not None else None)
             elif kind is ActionKind.FLAT_TRIM:
-                client._send(now_s, [at.Ftrim()])
+                client.send(now_s, [at.Ftrim()])
             elif kind is ActionKind.SELECT_BOTTOM_CAMERA:
                 # The renderer always shows the bottom camera: the switch is immediate.
                 core.on_camera_selected(now_s)
