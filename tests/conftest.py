@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -26,3 +27,14 @@ def _structlog_defaults() -> Iterator[None]:
     # below INFO; put the defaults back so no test sees another test's logging set-up.
     yield
     structlog.reset_defaults()
+
+
+@pytest.fixture(autouse=True)
+def _signal_dispositions() -> Iterator[None]:
+    # `autoland fly` run in-process ignores SIGINT and SIGTERM once its outcome is decided
+    # (a late signal must not change the exit status). Child processes inherit ignored
+    # signals, so a later test's `autoland sim` or client could no longer be stopped.
+    saved = {signum: signal.getsignal(signum) for signum in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for signum, handler in saved.items():
+        signal.signal(signum, handler)
