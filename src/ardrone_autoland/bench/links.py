@@ -80,7 +80,7 @@ class NavdataLink:
                 self.stats.navdata_dropped_invalid += 1
                 continue
             last = self._last_sequence
-            if last is not None and not 0 < (packet.sequence - last) % (1 << 32) < (1 << 31):
+            if last is not None and not nd.sequence_is_newer(packet.sequence, last):
                 self.stats.navdata_dropped_old += 1
                 continue
             self._last_sequence = packet.sequence

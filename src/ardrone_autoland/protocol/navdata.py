@@ -156,6 +156,12 @@ AIRBORNE_STATES = frozenset(
 TRANSITION_STATES = frozenset({CtrlState.TRANS_TAKEOFF, CtrlState.TRANS_LANDING})
 
 
+def sequence_is_newer(sequence: int, last: int) -> bool:
+    """Whether ``sequence`` comes after ``last`` on the wrapping uint32 navdata counter."""
+    delta = (sequence - last) % (1 << 32)
+    return 0 < delta < 1 << 31
+
+
 class NavdataOption:
     """Base of every option value; ``TAG`` is the block id on the wire."""
 

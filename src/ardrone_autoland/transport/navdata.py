@@ -44,12 +44,15 @@ from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.errors import DroneRebootedError, LinkLostError, ProtocolError
 from ardrone_autoland.protocol import at as at_codec
 from ardrone_autoland.protocol.navdata import (
+    AIRBORNE_STATES,
+    LANDED_STATES,
     NAVDATA_WAKEUP,
-    CtrlState,
+    TRANSITION_STATES,
     Demo,
     DroneState,
     Navdata,
     parse_navdata,
+    sequence_is_newer,
 )
 from ardrone_autoland.transport.streams import Latest, LatestStream, cancel_and_wait
 
@@ -84,23 +87,8 @@ RESTART_QUIET_S = 0.2
 # boot); a restart to a larger number is only an unexplained resync.
 REBOOT_MAX_SEQUENCE = 24_000
 
-_LANDED_CTRL = frozenset({CtrlState.DEFAULT, CtrlState.INIT, CtrlState.LANDED})
-_AIRBORNE_CTRL = frozenset(
-    {
-        CtrlState.FLYING,
-        CtrlState.HOVERING,
-        CtrlState.TRANS_TAKEOFF,
-        CtrlState.TRANS_GOTOFIX,
-        CtrlState.TRANS_LANDING,
-        CtrlState.TRANS_LOOPING,
-    }
-)
-
-
-def sequence_is_newer(sequence: int, last: int) -> bool:
-    """Whether `sequence` comes after `last` on the wrapping uint32 navdata counter."""
-    delta = (sequence - last) % _SEQ_MOD
-    return 0 < delta < _SEQ_MOD // 2
+_LANDED_CTRL = LANDED_STATES
+_AIRBORNE_CTRL = AIRBORNE_STATES | TRANSITION_STATES
 
 
 def surprising_changes(previous: Navdata | None, navdata: Navdata) -> frozenset[str]:
