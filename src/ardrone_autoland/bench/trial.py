@@ -214,35 +214,12 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
     touchdown_s: float | None = None
     motors_off_altitude = 0.0
     steps = math.ceil(config.max_time_s / dt)
-    phase_time: dict[str, float] = {}
-    phases: list[str] = [str(core.phase)]
-    crossings = 0
-    side = [0, 0]  # last side (-1, +1) of the centre per axis, 0 = unknown
-    last_tick_s: float | None = None
-
+    stats = _FlightStats(str(core.phase))
     events: list[str] = []
 
     def carry_out(now_s: float) -> None:
         events.extend(str(r.fields["event"]) for r in core.take_records() if r.kind == "event")
-        for action in core.take_actions():
-            kind = action.kind
-            if kind is ActionKind.MOVE:
-                assert action.command is not None
-                client.set_pcmd(pcmd_for(action.command), now_s)
-            elif kind is ActionKind.HOVER:
-                client.set_pcmd(at.HOVER, now_s)
-            elif kind is ActionKind.LAND:
-                client.land(now_s)
-            elif kind is ActionKind.TAKEOFF:
-                client.takeoff(now_s)
-            elif kind is ActionKind.EMERGENCY:
-                last = core.last_nav
-                client.emergency(now_s, bool(last.emergency) if last is not None else None)
-            elif kind is ActionKind.FLAT_TRIM:
-                client.send(now_s, [at.Ftrim()])
-            elif kind is ActionKind.SELECT_BOTTOM_CAMERA:
-                # The renderer always shows the bottom camera: the switch is immediate.
-                core.on_camera_selected(now_s)
+        _carry_out(core, client, now_s)
 
     for i in range(steps + 1):
         now = i * dt
@@ -310,25 +287,10 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
                 if core.next_deadline_s() <= now:
                     break
                 continue
-            pilot = core.pilot
-            assert pilot is not None
-            tick_dt = 0.0 if last_tick_s is None else now - last_tick_s
-            last_tick_s = now
-            phase_time[pilot.phase.value] = phase_time.get(pilot.phase.value, 0.0) + tick_dt
-            if phases[-1] != str(core.phase):
-                phases.append(str(core.phase))
-            if pilot.phase is Phase.CENTER:
-                for axis in (0, 1):
-                    p = truth.position_m[axis]
-                    now_side = 1 if p > 0.01 else -1 if p < -0.01 else 0
-                    if now_side and side[axis] and now_side != side[axis]:
-                        crossings += 1
-                    if now_side:
-                        side[axis] = now_side
+            stats.tick(now, core, truth)
             if config.record:
                 trace.append(_sample(now, truth, core, update.command))
-        if core.phase != phases[-1]:
-            phases.append(str(core.phase))
+        stats.phase(str(core.phase))
         client.keepalive(now)
         for t_arr, datagram in at_link.received(now):
             firmware.receive_datagram(datagram, t_arr)
@@ -357,12 +319,68 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
         touchdown_s,
         motors_off_altitude,
         tuple(trace),
-        phase_time_s=phase_time,
-        center_crossings=crossings,
+        phase_time_s=stats.phase_time_s,
+        center_crossings=stats.crossings,
         faults=faults.as_dict(),
-        phases=tuple(phases),
+        phases=tuple(stats.phases),
         events=tuple(events),
     )
+
+
+def _carry_out(core: GroundStation, client: ClientCommands, now_s: float) -> None:
+    """The core's actions, as the Drone client carries them out."""
+    for action in core.take_actions():
+        kind = action.kind
+        if kind is ActionKind.MOVE:
+            assert action.command is not None
+            client.set_pcmd(pcmd_for(action.command), now_s)
+        elif kind is ActionKind.HOVER:
+            client.set_pcmd(at.HOVER, now_s)
+        elif kind is ActionKind.LAND:
+            client.land(now_s)
+        elif kind is ActionKind.TAKEOFF:
+            client.takeoff(now_s)
+        elif kind is ActionKind.EMERGENCY:
+            last = core.last_nav
+            client.emergency(now_s, bool(last.emergency) if last is not None else None)
+        elif kind is ActionKind.FLAT_TRIM:
+            client.send(now_s, [at.Ftrim()])
+        elif kind is ActionKind.SELECT_BOTTOM_CAMERA:
+            # The renderer always shows the bottom camera: the switch is immediate.
+            core.on_camera_selected(now_s)
+
+
+class _FlightStats:
+    """Per-tick figures of a trial: time per phase, the phases in order, and the crossings
+    of the marker centre while centring (per axis, 1 cm hysteresis: the paper's Fig. 18)."""
+
+    def __init__(self, first_phase: str) -> None:
+        self.phase_time_s: dict[str, float] = {}
+        self.phases = [first_phase]
+        self.crossings = 0
+        self._side = [0, 0]  # last side (-1, +1) of the centre per axis, 0 = unknown
+        self._last_tick_s: float | None = None
+
+    def phase(self, phase: str) -> None:
+        if self.phases[-1] != phase:
+            self.phases.append(phase)
+
+    def tick(self, now_s: float, core: GroundStation, truth: dynamics.SimState) -> None:
+        pilot = core.pilot
+        assert pilot is not None
+        tick_dt = 0.0 if self._last_tick_s is None else now_s - self._last_tick_s
+        self._last_tick_s = now_s
+        name = pilot.phase.value
+        self.phase_time_s[name] = self.phase_time_s.get(name, 0.0) + tick_dt
+        self.phase(str(core.phase))
+        if pilot.phase is Phase.CENTER:
+            for axis in (0, 1):
+                p = truth.position_m[axis]
+                now_side = 1 if p > 0.01 else -1 if p < -0.01 else 0
+                if now_side and self._side[axis] and now_side != self._side[axis]:
+                    self.crossings += 1
+                if now_side:
+                    self._side[axis] = now_side
 
 
 def _sample(
