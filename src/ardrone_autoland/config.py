@@ -84,6 +84,13 @@ class MissionConfig:
         "moved enough to tell; video_latency_s is the value until then. Off by default\n"
         "until the bench shows it never hurts (benchmarks/bench_latency.py).",
     )
+    measure_command_latency: bool = setting(
+        True,
+        "Measure the drone's response to our own commands in flight: the delay from a\n"
+        "PCMD to the attitude it asks for in the navdata, and the attitude lag\n"
+        "(estimation/response.py). The controller then limits its velocity-loop gains to\n"
+        "what that delay allows (controller.gain_margin) and leads its landing point by it.",
+    )
     preflight_video_frames: int = setting(
         5,
         "Before take-off, decoded frames from the bottom camera must flow: at least this\n"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -102,3 +103,48 @@ def test_garbage_is_ignored() -> None:
     assert nan is est
     bad = fuse_vision(est, VisionFix(0.1, (math.nan, 0.0, 1.0), 0.0), P)
     assert bad.fixes == 0 and bad.dropped_fixes == 1
+
+
+def _biased_hover(params: EstimatorParams, bias: tuple[float, float], psi: float, seconds: float):  # type: ignore[no-untyped-def]
+    """At rest over the marker, yaw -psi: navdata reads the flow bias, fixes read (0, 0)."""
+    est = initial_estimator(0.0, (0.0, 0.0, 1.0), params=params)
+    t = 0.0
+    for k in range(round(seconds * 30)):
+        t = round((k + 1) / 30, 6)
+        if k % 2 == 0:  # navdata at 15 Hz, frames at 30 fps
+            est = fuse_navdata(est, NavReading(t, 1.0, *bias, 0.0, 0.0, 0.0, psi), params)
+        est = fuse_vision(est, VisionFix(t - 0.1, (0.0, 0.0, 1.0), -psi), params)
+    return est, t
+
+
+@pytest.mark.parametrize("psi", [0.0, 0.7, -2.0])
+def test_learns_the_optical_flow_bias_against_the_fixes(psi: float) -> None:
+    est, _ = _biased_hover(P, (0.03, -0.02), psi, 8.0)
+    assert est.flow_bias_updates >= 5
+    assert est.flow_bias_m_s[0] == pytest.approx(0.03, abs=0.004)
+    assert est.flow_bias_m_s[1] == pytest.approx(-0.02, abs=0.004)
+
+
+def test_the_learned_bias_stops_the_blind_drift() -> None:
+    # After the fixes stop (the blind end of a descent), the position coasts on navdata.
+    drift = {}
+    for gain in (0.0, P.flow_bias_gain):
+        params = replace(P, flow_bias_gain=gain)
+        est, t = _biased_hover(params, (0.04, 0.0), 0.0, 8.0)
+        for k in range(30):  # 2 s blind at 15 Hz
+            est = fuse_navdata(
+                est, NavReading(t + (k + 1) / 15, 1.0, 0.04, 0.0, 0.0, 0.0, 0.0, 0.0), params
+            )
+        drift[gain] = math.hypot(*estimate_at(est, t + 2.0, params).position_m[:2])
+    assert drift[0.0] > 0.06  # 4 cm/s for 2 s
+    assert drift[P.flow_bias_gain] < 0.01
+
+
+def test_no_bias_is_learned_while_moving_fast() -> None:
+    est = initial_estimator(0.0, (0.0, -1.0, 1.0), params=P)
+    for k in range(120):  # forward at 0.5 m/s (world +y), fixes agree, navdata reads +0.05
+        t = round((k + 1) / 30, 6)
+        if k % 2 == 0:
+            est = fuse_navdata(est, NavReading(t, 1.0, 0.55, 0.0, 0.0, 0.0, 0.0, 0.0), P)
+        est = fuse_vision(est, VisionFix(t - 0.1, (0.0, -1.0 + 0.5 * (t - 0.1), 1.0), 0.0), P)
+    assert est.flow_bias_updates == 0 and est.flow_bias_m_s == (0.0, 0.0)

@@ -109,6 +109,12 @@ class TrialResult:
     marker_id: int | None = None  # the marker the core steered on
     events: tuple[str, ...] = ()  # the core's events (its log lines), in order
     video_latency_s: float | None = None  # the base video latency the core used at the end
+    # What the core learned in flight, and the truth it learned about: the command delay
+    # of its last response fit (None: never fitted), and the optical-flow bias
+    # (forward, right) it corrected by at the end against the simulator's.
+    command_latency_s: float | None = None
+    flow_bias_m_s: tuple[float, float] | None = None
+    true_flow_bias_m_s: tuple[float, float] | None = None
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -129,6 +135,9 @@ class TrialResult:
             "reason": self.reason,
             "marker_id": self.marker_id,
             "video_latency_s": self.video_latency_s,
+            "command_latency_s": self.command_latency_s,
+            "flow_bias_m_s": self.flow_bias_m_s,
+            "true_flow_bias_m_s": self.true_flow_bias_m_s,
         }
 
 
@@ -324,7 +333,15 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
         faults=faults.as_dict(),
         phases=tuple(stats.phases),
         events=tuple(events),
+        true_flow_bias_m_s=_true_flow_bias(sensor_state, scenario.sensors),
     )
+
+
+def _true_flow_bias(
+    state: sensors.SensorState, params: sensors.SensorParams
+) -> tuple[float, float]:
+    (bf, br), (of, orr) = state.flow_bias_m_s, params.flow_bias_offset_m_s
+    return bf + of, br + orr
 
 
 def _carry_out(core: GroundStation, client: ClientCommands, now_s: float) -> None:
@@ -447,6 +464,10 @@ def _result(
         reason=core.reason,
         marker_id=core.marker_id,
         video_latency_s=core.video_latency_s,
+        command_latency_s=(
+            None if core.response_estimate is None else core.response_estimate.latency_s
+        ),
+        flow_bias_m_s=None if pilot is None else pilot.estimator.flow_bias_m_s,
         **extra,
     )
 

@@ -110,6 +110,16 @@ class ControllerConfig:
     velocity_ki: float = 0.4
     velocity_integral_limit: float = 0.2
     max_tilt: float = 0.35
+    # Once the drone's response to commands has been measured in flight
+    # (Observation.response), the velocity gains are held gain_margin below the gain at
+    # which the loop would oscillate with that delay (control/robust.py; 0 = no limit).
+    # The model adds estimate_delay_s (the filter's velocity lags the navdata) and the
+    # drag model_drag_per_s; the landing point leads by the measured delay plus
+    # fall_time_s (the 0.2 s drop after the cut), or gate_lead_s if that is longer.
+    gain_margin: float = 2.2
+    estimate_delay_s: float = 0.05
+    model_drag_per_s: float = 0.58
+    fall_time_s: float = 0.2
     # Wind: when a halting slot times out (the drone's own hover cannot stop it) or more
     # than max_slots slots have not centred the drone, centre and hold with the velocity
     # loop and its integral (which learns the wind) for the rest of the landing.
@@ -324,7 +334,15 @@ def landing_point(obs: Observation, config: ControllerConfig) -> tuple[float, fl
     ahead (the command latency plus the 0.2 s fall) at the current velocity."""
     x, y, _ = obs.estimate.position_m
     vx, vy, _ = obs.estimate.velocity_m_s
-    return x + vx * config.gate_lead_s, y + vy * config.gate_lead_s
+    lead = landing_lead_s(obs, config)
+    return x + vx * lead, y + vy * lead
+
+
+def landing_lead_s(obs: Observation, config: ControllerConfig) -> float:
+    """How far ahead the landing point is predicted: the measured delay plus the fall."""
+    if obs.response is None:
+        return config.gate_lead_s
+    return max(config.gate_lead_s, obs.response.latency_s + config.fall_time_s)
 
 
 def landing_point_ok(obs: Observation, config: ControllerConfig) -> bool:

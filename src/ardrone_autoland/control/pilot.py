@@ -19,7 +19,7 @@ from typing import Any
 
 from ardrone_autoland.control.phases import ControllerConfig, ControllerState
 from ardrone_autoland.control.step import step
-from ardrone_autoland.control.types import Command, Observation, Phase
+from ardrone_autoland.control.types import Command, LoopResponse, Observation, Phase
 from ardrone_autoland.estimation.fusion import (
     EstimatorParams,
     EstimatorState,
@@ -39,6 +39,7 @@ __all__ = [
     "initial_pilot",
     "observe_marker",
     "observe_navdata",
+    "observe_response",
     "position_from_marker_offset",
     "tick",
 ]
@@ -65,6 +66,7 @@ class PilotState:
     last_marker_capture_s: float | None = None
     frames: int = 0
     frames_with_marker: int = 0
+    response: LoopResponse | None = None  # the drone's response, once measured in flight
 
     @property
     def phase(self) -> Phase:
@@ -138,6 +140,11 @@ def observe_marker(
     )
 
 
+def observe_response(pilot: PilotState, response: LoopResponse | None) -> PilotState:
+    """The drone's response to commands as measured so far (None: forget it)."""
+    return replace(pilot, response=response)
+
+
 def tick(pilot: PilotState, now_s: float, config: PilotConfig) -> tuple[Command, PilotState]:
     """One control tick at ``now_s``: the estimate propagated to now, then ``step``."""
     estimate = estimate_at(pilot.estimator, now_s, config.estimator)
@@ -149,6 +156,7 @@ def tick(pilot: PilotState, now_s: float, config: PilotConfig) -> tuple[Command,
         flying=pilot.flying,
         emergency=pilot.emergency,
         marker=pilot.last_marker,
+        response=pilot.response,
     )
     command, controller = step(pilot.controller, obs, config.controller)
     return command, replace(pilot, controller=controller)

@@ -23,6 +23,7 @@ from ardrone_autoland.control.phases import (
     yaw_error,
 )
 from ardrone_autoland.control.pid import PidState, pid_update
+from ardrone_autoland.control.robust import velocity_gain_limit
 from ardrone_autoland.control.slicing import slicing_update
 from ardrone_autoland.control.types import (
     EMERGENCY_COMMAND,
@@ -115,7 +116,11 @@ def _move(
         bx = _clamp(bx + config.velocity_ki * (v_des[0] - vx) * dt, lim)
         by = _clamp(by + config.velocity_ki * (v_des[1] - vy) * dt, lim)
     holding_centre = state.phase in (Phase.ALIGN, Phase.DESCEND)
-    kp = config.hold_velocity_kp if holding_centre and state.gusty else None
+    kp = config.hold_velocity_kp if holding_centre and state.gusty else config.velocity_kp
+    limit = velocity_gain_limit(
+        obs.response, config.gain_margin, config.estimate_delay_s, config.model_drag_per_s
+    )
+    kp = min(kp, limit)
     roll, pitch = velocity_to_tilt(v_des, (vx, vy), obs.estimate.yaw_rad, config, (bx, by), kp)
     return Command.move(roll, pitch, gaz, yaw), replace(state, velocity_integral=(bx, by))
 

@@ -70,6 +70,17 @@ EMERGENCY_COMMAND = Command(emergency=True)
 
 
 @dataclass(frozen=True, slots=True)
+class LoopResponse:
+    """The drone's measured response to progressive commands: the attitude follows the
+    commanded tilt ``latency_s`` later (command trip, firmware, navdata trip) through a
+    first-order lag, at ``tilt_gain_rad`` radians per PCMD unit."""
+
+    latency_s: float
+    time_constant_s: float
+    tilt_gain_rad: float
+
+
+@dataclass(frozen=True, slots=True)
 class Observation:
     """Everything one controller tick may look at, measured up to ``time_s``."""
 
@@ -80,6 +91,7 @@ class Observation:
     flying: bool = True
     emergency: bool = False
     marker: Any = None  # the latest vision.MarkerObservation, or None; informational
+    response: LoopResponse | None = None  # measured in flight; None: not yet
 
     @property
     def navdata_age_s(self) -> float:

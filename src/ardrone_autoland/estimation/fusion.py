@@ -11,12 +11,21 @@ World yaw comes from the navdata heading through an offset (``yaw = -psi + offse
 :func:`geometry.yaw_from_psi`); a marker fix measures the yaw directly, so each fix pulls
 the offset towards ``yaw_vision + psi`` at its capture time. This keeps eq. 10's velocity
 rotation right when the compass disagrees with the marker's axes.
+
+The optical-flow velocities carry a slowly varying bias (floor texture, trim). Below the
+blind altitude the position is dead-reckoned from them, so a bias of 3 cm/s becomes 3-9 cm
+of drift there. It is observable while the marker is seen: over a window of fixes, the
+slope of the vision positions is the true velocity and the mean navdata velocity minus it
+is the bias. Each full window moves the estimate of the bias (in the sensor's own
+horizontal frame, where it lives) part of the way there, and every reading is corrected by
+it before it is fused.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import TypeVar
 
 import numpy as np
 
@@ -28,7 +37,14 @@ from ardrone_autoland.estimation.kalman import (
     update_velocity,
     update_vision,
 )
-from ardrone_autoland.geometry import body_velocity_to_world, wrap_angle, yaw_from_psi
+from ardrone_autoland.geometry import (
+    body_velocity_to_world,
+    world_to_heading,
+    wrap_angle,
+    yaw_from_psi,
+)
+
+_T = TypeVar("_T", bound=tuple[float, ...])
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +92,16 @@ class EstimatorParams:
     # The AR.Drone sonar cannot measure below about 20 cm and reports its floor there:
     # readings under this are not altitudes, so only the velocity is fused.
     sonar_min_valid_m: float = 0.22
+    # The optical-flow bias observer. flow_bias_gain: the fraction of a window's measured
+    # bias taken once the first 1 / gain windows have been averaged (0 turns it off);
+    # the window of fixes it is measured over; the drone must be slower than
+    # flow_bias_max_speed_m_s over the window (the fix and navdata clocks differ by tens
+    # of ms, which matters only at speed); the estimate is clamped to flow_bias_limit_m_s.
+    flow_bias_gain: float = 0.3
+    flow_bias_window_s: float = 1.0
+    flow_bias_min_fixes: int = 8
+    flow_bias_max_speed_m_s: float = 0.25
+    flow_bias_limit_m_s: float = 0.15
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -106,6 +132,13 @@ class EstimatorState:
     base_yaw_offset_rad: float = 0.0
     base_sonar_m: float | None = None
     history: tuple[_Event, ...] = ()
+    # The optical-flow bias (forward, right; m/s) subtracted from every reading, and the
+    # window it is being measured over: fixes (capture time, x, y) and the readings'
+    # uncorrected world velocities (time, vx, vy, heading yaw).
+    flow_bias_m_s: tuple[float, float] = (0.0, 0.0)
+    flow_bias_updates: int = 0
+    bias_fixes: tuple[tuple[float, float, float], ...] = ()
+    bias_velocities: tuple[tuple[float, float, float, float], ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -118,6 +151,7 @@ class Estimate:
     yaw_rad: float
     position_std_m: tuple[float, float, float]
     last_fix_s: float | None  # capture time of the latest marker fix, None if never seen
+    flow_bias_m_s: tuple[float, float] = (0.0, 0.0)  # what the readings are corrected by
 
     def fix_age_s(self) -> float:
         return math.inf if self.last_fix_s is None else self.time_s - self.last_fix_s
@@ -150,11 +184,25 @@ def world_velocity(reading: NavReading, yaw_offset_rad: float) -> np.ndarray:
     )
 
 
+def corrected(reading: NavReading, bias_m_s: tuple[float, float]) -> NavReading:
+    """``reading`` with the optical-flow bias taken out of its horizontal velocity."""
+    if bias_m_s == (0.0, 0.0):
+        return reading
+    return replace(
+        reading, vx_m_s=reading.vx_m_s - bias_m_s[0], vy_m_s=reading.vy_m_s - bias_m_s[1]
+    )
+
+
 def _apply_reading(
-    k: KalmanState, t0: float, offset: float, reading: NavReading, params: EstimatorParams
+    k: KalmanState,
+    t0: float,
+    offset: float,
+    reading: NavReading,
+    params: EstimatorParams,
+    bias_m_s: tuple[float, float] = (0.0, 0.0),
 ) -> KalmanState:
     k = predict(k, reading.time_s - t0, params.kalman)
-    v = world_velocity(reading, offset)
+    v = world_velocity(corrected(reading, bias_m_s), offset)
     if _sonar(reading, params) is None:
         return update_velocity(k, v, params.kalman)
     return update_navdata(k, reading.altitude_m, v, params.kalman)
@@ -213,9 +261,18 @@ def fuse_navdata(
     """Predict to the reading's time and fuse its altitude and rotated velocity."""
     if reading.time_s < est.time_s or not _finite_reading(reading):
         return est  # out of order or garbage: the next packet will do
-    k = _apply_reading(est.kalman, est.time_s, est.yaw_offset_rad, reading, params)
+    bias = est.flow_bias_m_s
+    k = _apply_reading(est.kalman, est.time_s, est.yaw_offset_rad, reading, params, bias)
     sonar = _sonar(reading, params)
     event = _Event(reading.time_s, reading, None, k, est.yaw_offset_rad, sonar)
+    velocities = est.bias_velocities
+    if params.flow_bias_gain > 0.0:
+        v = world_velocity(reading, est.yaw_offset_rad)
+        yaw = yaw_from_psi(reading.psi_rad, est.yaw_offset_rad)
+        keep_s = params.flow_bias_window_s + params.history_s
+        velocities = _recent(
+            (*velocities, (reading.time_s, float(v[0]), float(v[1]), yaw)), reading.time_s, keep_s
+        )
     new = replace(
         est,
         kalman=k,
@@ -223,8 +280,50 @@ def fuse_navdata(
         last_reading=reading,
         sonar_m=sonar,
         history=(*est.history, event),
+        bias_velocities=velocities,
     )
     return _prune(new, params)
+
+
+def _recent(items: tuple[_T, ...], now_s: float, span_s: float) -> tuple[_T, ...]:
+    start = 0
+    while start < len(items) and items[start][0] < now_s - span_s:
+        start += 1
+    return items[start:]
+
+
+def _measure_flow_bias(est: EstimatorState, params: EstimatorParams) -> EstimatorState:
+    """Close the bias window once its fixes span ``flow_bias_window_s``: the mean navdata
+    velocity minus the slope of the vision positions over it, in the sensor's frame."""
+    fixes = est.bias_fixes
+    if len(fixes) < 2 or fixes[-1][0] - fixes[0][0] < params.flow_bias_window_s:
+        return est
+    t0, t1 = fixes[0][0], fixes[-1][0]
+    nav = [v for v in est.bias_velocities if t0 <= v[0] <= t1]
+    restart = replace(est, bias_fixes=fixes[-1:])
+    if len(fixes) < params.flow_bias_min_fixes or len(nav) < 3:
+        return restart
+    f = np.asarray(fixes)
+    t = f[:, 0] - f[:, 0].mean()
+    slope = (t @ (f[:, 1:3] - f[:, 1:3].mean(axis=0))) / float(t @ t)
+    n = np.asarray(nav)
+    if max(float(np.hypot(*slope)), float(np.max(np.hypot(n[:, 1], n[:, 2])))) > (
+        params.flow_bias_max_speed_m_s
+    ):
+        return restart
+    bx, by = (n[:, 1:3].mean(axis=0) - slope).tolist()
+    # Into the sensor's frame at the window's mean heading.
+    yaw = math.atan2(float(np.mean(np.sin(n[:, 3]))), float(np.mean(np.cos(n[:, 3]))))
+    forward, right = world_to_heading(bx, by, yaw)
+    # A running mean over the first windows, then an exponential average.
+    g = max(params.flow_bias_gain, 1.0 / (est.flow_bias_updates + 1))
+    lim = params.flow_bias_limit_m_s
+    old_f, old_r = est.flow_bias_m_s
+    new_f = max(-lim, min(lim, old_f + g * (forward - old_f)))
+    new_r = max(-lim, min(lim, old_r + g * (right - old_r)))
+    return replace(
+        restart, flow_bias_m_s=(new_f, new_r), flow_bias_updates=est.flow_bias_updates + 1
+    )
 
 
 def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) -> EstimatorState:
@@ -251,7 +350,7 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
     t = fix.capture_s
     for ev in est.history[split:]:
         if ev.reading is not None:
-            k = _apply_reading(k, t, off, ev.reading, params)
+            k = _apply_reading(k, t, off, ev.reading, params, est.flow_bias_m_s)
             sonar = _sonar(ev.reading, params)
         elif ev.fix is not None:
             k, off, _ = _apply_fix(k, t, off, sonar, _psi_at(est, len(events)), ev.fix, params)
@@ -260,7 +359,7 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
     last_fix = (
         fix if est.last_fix is None or fix.capture_s >= est.last_fix.capture_s else est.last_fix
     )
-    return replace(
+    new = replace(
         est,
         kalman=k,
         time_s=max(t, est.time_s),
@@ -268,6 +367,12 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
         last_fix=last_fix,
         fixes=est.fixes + 1,
         history=tuple(events),
+    )
+    if params.flow_bias_gain <= 0.0 or (est.bias_fixes and fix.capture_s <= est.bias_fixes[-1][0]):
+        return new
+    x, y, _ = fix.position_m
+    return _measure_flow_bias(
+        replace(new, bias_fixes=(*est.bias_fixes, (fix.capture_s, x, y))), params
     )
 
 
@@ -296,6 +401,7 @@ def estimate_at(est: EstimatorState, now_s: float, params: EstimatorParams) -> E
         yaw_rad=yaw_from_psi(psi, est.yaw_offset_rad),
         position_std_m=(float(std[0]), float(std[1]), float(std[2])),
         last_fix_s=None if est.last_fix is None else est.last_fix.capture_s,
+        flow_bias_m_s=est.flow_bias_m_s,
     )
 
 

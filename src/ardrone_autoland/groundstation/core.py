@@ -33,8 +33,10 @@ from ardrone_autoland.config import LandingConfig, calibration_size_mismatch
 from ardrone_autoland.control import AbortReason, Command, Phase
 from ardrone_autoland.control import pilot as pilot_mod
 from ardrone_autoland.control.pilot import PilotConfig, PilotState
+from ardrone_autoland.control.types import LoopResponse
 from ardrone_autoland.estimation import Estimate, EstimatorParams, NavReading, estimate_at
 from ardrone_autoland.estimation import latency as lat
+from ardrone_autoland.estimation import response as resp
 from ardrone_autoland.estimation.fusion import world_velocity
 from ardrone_autoland.geometry import world_to_heading
 from ardrone_autoland.groundstation.selection import attitude_at, select_observation
@@ -73,6 +75,7 @@ MIN_FIRST_NAVDATA_WAIT_S = 3.0
 _NAV_HISTORY = 64  # readings kept for the attitude at capture time (4 s of demo navdata)
 LATENCY_FIT_PERIOD_S = 0.5  # how often the video latency is fitted again
 LATENCY_GAIN = 0.5  # the fraction of the fitted change applied each time
+RESPONSE_FIT_PERIOD_S = 1.0  # how often the drone's response to commands is fitted again
 
 
 class _Stage(Enum):
@@ -246,6 +249,11 @@ class GroundStation:
         self._latency_samples = lat.LatencySamples()
         self._latency_params = lat.LatencyParams()
         self._next_latency_fit_s = -math.inf
+        # The drone's response to our commands, measured from the navdata attitude.
+        self.response_estimate: resp.ResponseEstimate | None = None
+        self._response_samples = resp.ResponseSamples()
+        self._response_params = resp.ResponseParams()
+        self._next_response_fit_s = -math.inf
 
     # -- outputs --------------------------------------------------------------------------
 
@@ -321,6 +329,14 @@ class GroundStation:
         elif self._stage is _Stage.FLYING:
             assert self.pilot is not None
             self.pilot = pilot_mod.observe_navdata(self.pilot, reading, self.pilot_config)
+            if self.config.mission.measure_command_latency:
+                self._response_samples = resp.add_attitude(
+                    self._response_samples,
+                    reading.time_s,
+                    reading.phi_rad,
+                    reading.theta_rad,
+                    self._response_params,
+                )
             if self.config.mission.measure_video_latency:
                 v = world_velocity(reading, 0.0)
                 self._latency_samples = lat.add_velocity(
@@ -629,6 +645,7 @@ class GroundStation:
             self._link_lost(f"no navdata for {nav_age_s:.1f} s", now_s)
             return None
         self._fit_latency(now_s)
+        self._fit_response(now_s)
         command, self.pilot = self.controller(self.pilot, now_s, self.pilot_config)
         self.ticks += 1
         if math.isfinite(self.last_nav_s):
@@ -664,8 +681,10 @@ class GroundStation:
             return update
         if override == "video_stall" and not (command.land or command.emergency):
             self._act(ActionKind.HOVER)
+            self._note_command(now_s, None)
         else:
             self._send(command)
+            self._note_command(now_s, command)
         if self.pilot.done:
             c = self.pilot.controller
             if c.phase is Phase.TOUCHDOWN:
@@ -700,6 +719,43 @@ class GroundStation:
                 contrast=round(estimate.contrast, 2),
                 pairs=estimate.pairs,
             )
+
+    def _fit_response(self, now_s: float) -> None:
+        if not self.config.mission.measure_command_latency or now_s < self._next_response_fit_s:
+            return
+        self._next_response_fit_s = now_s + RESPONSE_FIT_PERIOD_S
+        assert self.pilot is not None
+        estimate = resp.estimate_response(self._response_samples, self._response_params)
+        if estimate is None:
+            return
+        previous = self.response_estimate
+        self.response_estimate = estimate
+        gain = 0.5 * (abs(estimate.gain_rad[0]) + abs(estimate.gain_rad[1]))
+        response = LoopResponse(estimate.latency_s, estimate.time_constant_s, gain)
+        self.pilot = pilot_mod.observe_response(self.pilot, response)
+        if previous is None or abs(previous.latency_s - estimate.latency_s) >= 0.02:
+            self._event(
+                "command_latency_measured",
+                now_s,
+                latency_s=round(estimate.latency_s, 3),
+                time_constant_s=estimate.time_constant_s,
+                tilt_gain_rad=round(gain, 3),
+                contrast=round(estimate.contrast, 2),
+                samples=estimate.samples,
+            )
+
+    def _note_command(self, now_s: float, command: Command | None) -> None:
+        """What the drone will be flying from now on, for the response fit."""
+        if not self.config.mission.measure_command_latency:
+            return
+        progressive = command is not None and not (
+            command.hover or command.land or command.emergency
+        )
+        roll = command.roll if command is not None and progressive else 0.0
+        pitch = command.pitch if command is not None and progressive else 0.0
+        self._response_samples = resp.add_command(
+            self._response_samples, now_s, roll, pitch, progressive, self._response_params
+        )
 
     def _send(self, command: Command) -> None:
         if command.emergency:

@@ -48,6 +48,9 @@ class SensorParams:
     """Correlation time of that bias."""
     flow_bias_max_m_s: float = 0.05
     """Hard bound on the bias."""
+    flow_bias_offset_m_s: tuple[float, float] = (0.0, 0.0)
+    """A constant part of the optical-flow bias (forward, right), on top of the random
+    walk: a floor texture or a misalignment that stays all flight."""
     attitude_noise_rad: float = 0.002
     """Std of the theta/phi noise (the IMU attitude is good to about 0.1 degree)."""
     psi_noise_rad: float = 0.003
@@ -174,8 +177,9 @@ def measure(
         # Landed: the firmware's velocity estimate reads ~0 (flow is not integrated).
         vx, vy, vz = 0.0, 0.0, 0.0
     else:
-        vx = v_fwd + bf + params.flow_noise_m_s * float(noise[1])
-        vy = v_right + br + params.flow_noise_m_s * float(noise[2])
+        off_f, off_r = params.flow_bias_offset_m_s
+        vx = v_fwd + bf + off_f + params.flow_noise_m_s * float(noise[1])
+        vy = v_right + br + off_r + params.flow_noise_m_s * float(noise[2])
         vz = -vz_w + params.flow_noise_m_s * float(noise[3])
         if params.velocity_frame == "body":
             vx, vy = _heading_to_body(vx, vy, -vz_w, state.theta_rad, state.phi_rad)

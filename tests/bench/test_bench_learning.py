@@ -1,0 +1,73 @@
+"""What the ground station learns in flight, checked against the simulator's truth: the
+command latency (from its own commands and the attitude that follows) and the optical-flow
+bias (from the marker fixes)."""
+
+from __future__ import annotations
+
+import pytest
+
+from ardrone_autoland.bench import (
+    TrialConfig,
+    believed_target_m,
+    run_trial,
+    trial_position_error,
+    trial_scenario,
+)
+from ardrone_autoland.bench.world import config_for_scenario
+from ardrone_autoland.config import config_from_dict
+from ardrone_autoland.sim.dynamics import DynamicsParams
+from ardrone_autoland.sim.scenario import Scenario
+from ardrone_autoland.sim.sensors import SensorParams
+
+
+def _fly(scenario: Scenario, seed: int, **mission: object):  # type: ignore[no-untyped-def]
+    scenario = trial_scenario(scenario, seed)
+    target = believed_target_m(scenario, trial_position_error(seed))
+    landing = config_from_dict(
+        {
+            "mission": {
+                "target_m": list(target),
+                "video_latency_s": scenario.video_latency_s,
+                **mission,
+            }
+        }
+    )
+    return run_trial(scenario, TrialConfig(landing=config_for_scenario(landing, scenario)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("latency_s", [0.1, 0.3])
+def test_measures_the_command_latency(latency_s: float) -> None:
+    scenario = Scenario(video_latency_s=0.1, dynamics=DynamicsParams(command_latency_s=latency_s))
+    result = _fly(scenario, 6)
+    assert result.success, result.summary()
+    assert result.command_latency_s is not None
+    # The fit's delay includes the navdata's trip back (a few ms in the simulator); the
+    # attitude lag (0.12 s in the model) is fitted on its own.
+    assert result.command_latency_s == pytest.approx(latency_s, abs=0.06)
+    assert "command_latency_measured" in result.events
+
+
+@pytest.mark.slow
+def test_no_measurement_when_told_not_to() -> None:
+    result = _fly(Scenario(video_latency_s=0.1), 6, measure_command_latency=False)
+    assert result.command_latency_s is None
+    assert "command_latency_measured" not in result.events
+
+
+@pytest.mark.slow
+def test_learns_the_optical_flow_bias() -> None:
+    # A strong bias that stays put (long time constant): the truth to compare with.
+    sensors = SensorParams(
+        flow_bias_std_m_s=0.04, flow_bias_max_m_s=0.15, flow_bias_time_constant_s=200.0
+    )
+    result = _fly(Scenario(video_latency_s=0.1, sensors=sensors), 2)
+    assert result.success, result.summary()
+    assert result.flow_bias_m_s is not None and result.true_flow_bias_m_s is not None
+    learned, truth = result.flow_bias_m_s, result.true_flow_bias_m_s
+    assert max(abs(t) for t in truth) > 0.01  # there was something to learn
+    assert truth == pytest.approx((0.035, -0.025))
+    # Learned over the ~6 s the marker is in view, a window a second, a third of the way
+    # each time: most of the way there.
+    for est, true in zip(learned, truth, strict=True):
+        assert est == pytest.approx(true, abs=0.3 * abs(true) + 0.003)
