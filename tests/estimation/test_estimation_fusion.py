@@ -148,3 +148,39 @@ def test_no_bias_is_learned_while_moving_fast() -> None:
             est = fuse_navdata(est, NavReading(t, 1.0, 0.55, 0.0, 0.0, 0.0, 0.0, 0.0), P)
         est = fuse_vision(est, VisionFix(t - 0.1, (0.0, -1.0 + 0.5 * (t - 0.1), 1.0), 0.0), P)
     assert est.flow_bias_updates == 0 and est.flow_bias_m_s == (0.0, 0.0)
+
+
+def _hover_at(alt: float, seconds: float = 2.0):  # type: ignore[no-untyped-def]
+    est = initial_estimator(0.0, (0.0, 0.0, alt), params=P)
+    for k in range(round(seconds * 15)):
+        est = fuse_navdata(est, _nav((k + 1) / 15, alt=alt), P)
+    return est, round(seconds * 15) / 15
+
+
+def test_a_lone_sonar_echo_is_not_fused() -> None:
+    est, t = _hover_at(1.0)
+    est = fuse_navdata(est, _nav(t + 1 / 15, alt=3.2), P)  # an echo off the carpet
+    assert estimate_at(est, t + 1 / 15, P).position_m[2] == pytest.approx(1.0, abs=0.02)
+    est = fuse_navdata(est, _nav(t + 2 / 15, alt=1.0), P)
+    assert estimate_at(est, t + 2 / 15, P).position_m[2] == pytest.approx(1.0, abs=0.02)
+
+
+def test_a_real_step_is_taken_at_the_second_reading() -> None:
+    est, t = _hover_at(1.0)
+    for k in range(1, 6):  # flew over a 0.5 m table
+        est = fuse_navdata(est, _nav(t + k / 15, alt=0.5), P)
+    assert estimate_at(est, t + 5 / 15, P).position_m[2] == pytest.approx(0.5, abs=0.05)
+
+
+def test_the_sonar_floor_pulls_a_coasting_estimate_down() -> None:
+    # The filter believes 0.5 m, the sonar reads its floor (the drone is in the ground
+    # effect): after a few readings the estimate is below the floor's reach.
+    est, t = _hover_at(0.5)
+    for k in range(1, 10):
+        est = fuse_navdata(est, _nav(t + k / 15, alt=0.15), P)
+    assert estimate_at(est, t + 9 / 15, P).position_m[2] <= P.sonar_min_valid_m + 0.01
+    # A lone floor glitch at 1 m is an echo, not a descent.
+    est, t = _hover_at(1.0)
+    est = fuse_navdata(est, _nav(t + 1 / 15, alt=0.15), P)
+    est = fuse_navdata(est, _nav(t + 2 / 15, alt=1.0), P)
+    assert estimate_at(est, t + 2 / 15, P).position_m[2] == pytest.approx(1.0, abs=0.02)

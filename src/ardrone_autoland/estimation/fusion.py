@@ -33,6 +33,7 @@ from ardrone_autoland.estimation.kalman import (
     KalmanParams,
     KalmanState,
     predict,
+    update_altitude,
     update_navdata,
     update_velocity,
     update_vision,
@@ -92,6 +93,9 @@ class EstimatorParams:
     # The AR.Drone sonar cannot measure below about 20 cm and reports its floor there:
     # readings under this are not altitudes, so only the velocity is fused.
     sonar_min_valid_m: float = 0.22
+    # A sonar reading this far from both the previous reading and the estimate is an
+    # outlier and is not fused; the next reading decides whether it was a real step.
+    sonar_jump_m: float = 0.3
     # The optical-flow bias observer. flow_bias_gain: the fraction of a window's measured
     # bias taken once the first 1 / gain windows have been averaged (0 turns it off);
     # the window of fixes it is measured over; the drone must be slower than
@@ -131,6 +135,7 @@ class EstimatorState:
     base_time_s: float = 0.0
     base_yaw_offset_rad: float = 0.0
     base_sonar_m: float | None = None
+    base_reading_altitude_m: float | None = None  # raw altitude of the last pruned reading
     history: tuple[_Event, ...] = ()
     # The optical-flow bias (forward, right; m/s) subtracted from every reading, and the
     # window it is being measured over: fixes (capture time, x, y) and the readings'
@@ -199,17 +204,36 @@ def _apply_reading(
     offset: float,
     reading: NavReading,
     params: EstimatorParams,
-    bias_m_s: tuple[float, float] = (0.0, 0.0),
-) -> KalmanState:
+    bias_m_s: tuple[float, float],
+    previous_m: float | None,
+) -> tuple[KalmanState, float | None]:
+    """Predict to the reading and fuse it; also the sonar altitude it gave (None: none)."""
     k = predict(k, reading.time_s - t0, params.kalman)
     v = world_velocity(corrected(reading, bias_m_s), offset)
-    if _sonar(reading, params) is None:
-        return update_velocity(k, v, params.kalman)
-    return update_navdata(k, reading.altitude_m, v, params.kalman)
+    alt = reading.altitude_m
+    if previous_m is not None and min(abs(alt - previous_m), abs(alt - k.x[2])) > (
+        params.sonar_jump_m
+    ):
+        # A jump away from both the last reading and the estimate: an echo (carpet, a
+        # passing object). A real step (a table edge) is taken at the next reading.
+        return update_velocity(k, v, params.kalman), None
+    if alt < params.sonar_min_valid_m:
+        k = update_velocity(k, v, params.kalman)
+        if k.x[2] > params.sonar_min_valid_m:
+            # At the sonar's floor (and not a lone jump there): the drone is lower than
+            # that, whatever the filter coasted to. Hovering in the ground effect while
+            # believing it is higher would never touch down.
+            k = update_altitude(k, params.sonar_min_valid_m, params.kalman)
+        return k, None
+    return update_navdata(k, alt, v, params.kalman), alt
 
 
-def _sonar(reading: NavReading, params: EstimatorParams) -> float | None:
-    return reading.altitude_m if reading.altitude_m >= params.sonar_min_valid_m else None
+def _previous_altitude(est: EstimatorState, index: int) -> float | None:
+    """The raw altitude of the latest navdata reading before history position ``index``."""
+    for ev in reversed(est.history[:index]):
+        if ev.reading is not None:
+            return ev.reading.altitude_m
+    return est.base_reading_altitude_m
 
 
 def _apply_fix(
@@ -245,6 +269,7 @@ def _prune(est: EstimatorState, params: EstimatorParams) -> EstimatorState:
     if drop == 0:
         return est
     last = history[drop - 1]
+    readings = [ev.reading for ev in history[:drop] if ev.reading is not None]
     return replace(
         est,
         history=history[drop:],
@@ -252,6 +277,9 @@ def _prune(est: EstimatorState, params: EstimatorParams) -> EstimatorState:
         base_time_s=last.time_s,
         base_yaw_offset_rad=last.yaw_offset_after,
         base_sonar_m=last.sonar_after,
+        base_reading_altitude_m=(
+            readings[-1].altitude_m if readings else est.base_reading_altitude_m
+        ),
     )
 
 
@@ -262,8 +290,10 @@ def fuse_navdata(
     if reading.time_s < est.time_s or not _finite_reading(reading):
         return est  # out of order or garbage: the next packet will do
     bias = est.flow_bias_m_s
-    k = _apply_reading(est.kalman, est.time_s, est.yaw_offset_rad, reading, params, bias)
-    sonar = _sonar(reading, params)
+    previous = _previous_altitude(est, len(est.history))
+    k, sonar = _apply_reading(
+        est.kalman, est.time_s, est.yaw_offset_rad, reading, params, bias, previous
+    )
     event = _Event(reading.time_s, reading, None, k, est.yaw_offset_rad, sonar)
     velocities = est.bias_velocities
     if params.flow_bias_gain > 0.0:
@@ -348,10 +378,11 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
         return replace(est, dropped_fixes=est.dropped_fixes + 1)
     events = [*est.history[:split], _Event(fix.capture_s, None, fix, k, off, sonar)]
     t = fix.capture_s
+    previous = _previous_altitude(est, split)
     for ev in est.history[split:]:
         if ev.reading is not None:
-            k = _apply_reading(k, t, off, ev.reading, params, est.flow_bias_m_s)
-            sonar = _sonar(ev.reading, params)
+            k, sonar = _apply_reading(k, t, off, ev.reading, params, est.flow_bias_m_s, previous)
+            previous = ev.reading.altitude_m
         elif ev.fix is not None:
             k, off, _ = _apply_fix(k, t, off, sonar, _psi_at(est, len(events)), ev.fix, params)
         t = ev.time_s

@@ -138,3 +138,9 @@ def update_vision(
 ) -> KalmanState:
     """A marker fix of the camera position in the marker frame."""
     return update(state, np.asarray(position_m, float), H_VISION, np.diag(params.vision_noise))
+
+
+def update_altitude(state: KalmanState, altitude_m: float, params: KalmanParams) -> KalmanState:
+    """The altitude alone, with the navdata's altitude noise."""
+    h = H_NAVDATA[:1]
+    return update(state, np.array([altitude_m]), h, np.diag(params.navdata_noise[:1]))
