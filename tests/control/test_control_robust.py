@@ -93,3 +93,20 @@ def test_landing_point_leads_by_the_measured_delay_plus_the_fall() -> None:
     assert landing_lead_s(replace(o, response=replace(NOMINAL, latency_s=0.02)), CFG) == (
         CFG.gate_lead_s
     )
+
+
+def test_outer_loops_slow_down_with_the_delay() -> None:
+    from ardrone_autoland.control.robust import delay_scale
+
+    ref, extra = CFG.reference_delay_s, CFG.estimate_delay_s
+    assert delay_scale(None, ref, extra) == 1.0
+    assert delay_scale(NOMINAL, ref, extra) == 1.0
+    slow = delay_scale(SLOW, ref, extra)
+    assert slow == pytest.approx(ref / (0.32 + 0.12 + extra))
+    # The hold's velocity set-point for the same 4 cm error shrinks by that factor.
+    est = Estimate(5.0, (0.04, 0.0, 0.8), (0.0, 0.0, 0.0), 0.0, (0.01,) * 3, 4.95)
+    from ardrone_autoland.control.step import _hold
+
+    fast = _hold(Observation(time_s=5.0, estimate=est, navdata_time_s=5.0), CFG)
+    held = _hold(Observation(time_s=5.0, estimate=est, navdata_time_s=5.0, response=SLOW), CFG)
+    assert held[0] == pytest.approx(fast[0] * slow)

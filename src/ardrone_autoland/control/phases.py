@@ -117,6 +117,10 @@ class ControllerConfig:
     # drag model_drag_per_s; the landing point leads by the measured delay plus
     # fall_time_s (the 0.2 s drop after the cut), or gate_lead_s if that is longer.
     gain_margin: float = 2.2
+    # The position hold (hold_kp) and the velocity integral (velocity_ki) are scaled by
+    # reference_delay_s / measured delay (latency + attitude lag + estimate_delay_s) once
+    # that delay is longer than the one they were tuned at (0 = never scaled).
+    reference_delay_s: float = 0.3
     estimate_delay_s: float = 0.05
     model_drag_per_s: float = 0.58
     fall_time_s: float = 0.2

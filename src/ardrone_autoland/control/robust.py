@@ -44,6 +44,19 @@ def critical_gain(response: LoopResponse, extra_delay_s: float, drag_per_s: floa
     return 1.0 / magnitude
 
 
+def delay_scale(
+    response: LoopResponse | None, reference_delay_s: float, extra_delay_s: float
+) -> float:
+    """The factor for the outer loops (the position hold and the velocity integral): their
+    bandwidth must stay well below the velocity loop's, which falls as ``1 / delay``. 1 up
+    to the delay the gains were tuned at (``reference_delay_s``: latency + attitude lag +
+    the filter's lag), ``reference / delay`` beyond it."""
+    if response is None or reference_delay_s <= 0.0:
+        return 1.0
+    delay = response.latency_s + response.time_constant_s + extra_delay_s
+    return min(1.0, reference_delay_s / max(delay, 1e-3))
+
+
 def velocity_gain_limit(
     response: LoopResponse | None, margin: float, extra_delay_s: float, drag_per_s: float
 ) -> float:

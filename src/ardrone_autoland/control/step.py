@@ -23,7 +23,7 @@ from ardrone_autoland.control.phases import (
     yaw_error,
 )
 from ardrone_autoland.control.pid import PidState, pid_update
-from ardrone_autoland.control.robust import velocity_gain_limit
+from ardrone_autoland.control.robust import delay_scale, velocity_gain_limit
 from ardrone_autoland.control.slicing import slicing_update
 from ardrone_autoland.control.types import (
     EMERGENCY_COMMAND,
@@ -77,7 +77,12 @@ def _hold(
 ) -> tuple[float, float]:
     limit = config.hold_max_speed_m_s if max_speed_m_s is None else max_speed_m_s
     ex, ey = horizontal_error(obs)
-    return _clamp(config.hold_kp * ex, limit), _clamp(config.hold_kp * ey, limit)
+    kp = config.hold_kp * _outer_scale(obs, config)
+    return _clamp(kp * ex, limit), _clamp(kp * ey, limit)
+
+
+def _outer_scale(obs: Observation, config: ControllerConfig) -> float:
+    return delay_scale(obs.response, config.reference_delay_s, config.estimate_delay_s)
 
 
 def _move(
@@ -113,8 +118,9 @@ def _move(
     if integrate and state.last_time_s is not None and config.velocity_ki > 0.0:
         dt = min(0.1, max(0.0, obs.time_s - state.last_time_s))
         lim = config.velocity_integral_limit
-        bx = _clamp(bx + config.velocity_ki * (v_des[0] - vx) * dt, lim)
-        by = _clamp(by + config.velocity_ki * (v_des[1] - vy) * dt, lim)
+        ki = config.velocity_ki * _outer_scale(obs, config)
+        bx = _clamp(bx + ki * (v_des[0] - vx) * dt, lim)
+        by = _clamp(by + ki * (v_des[1] - vy) * dt, lim)
     holding_centre = state.phase in (Phase.ALIGN, Phase.DESCEND)
     kp = config.hold_velocity_kp if holding_centre and state.gusty else config.velocity_kp
     limit = velocity_gain_limit(
