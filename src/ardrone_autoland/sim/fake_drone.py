@@ -429,12 +429,24 @@ class FakeDrone:
 
     def _step(self, dt_s: float, now_s: float) -> None:
         was_emergency = self._state.emergency
+        was_up = self._state.altitude_m > 0.0
         command = self.commands.motion(now_s)
         self._state = step(self._state, command, dt_s, self.params, self._rng_dynamics)
         self.stats.physics_steps += 1
         if self._state.emergency and not was_emergency:
             # The real drone drops its video connection when the motors are cut.
             self._drop_video("emergency")
+        if was_up and self._state.altitude_m <= 0.0:
+            # The ground truth of a landing, for whoever flies `autoland sim` from outside.
+            x, y, _ = self._state.position_m
+            mx, my, _ = self.truth.marker.position_m
+            log.info(
+                "sim_touchdown",
+                x_m=round(x, 4),
+                y_m=round(y, 4),
+                marker_distance_m=round(math.hypot(x - mx, y - my), 4),
+                time_s=round(now_s, 3),
+            )
 
     # --- navdata -----------------------------------------------------------------------
 
