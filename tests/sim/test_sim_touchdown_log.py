@@ -8,7 +8,7 @@ from dataclasses import replace
 
 from structlog.testing import capture_logs
 
-from ardrone_autoland.sim.dynamics import CtrlState
+from ardrone_autoland.protocol.navdata import CtrlState
 from ardrone_autoland.sim.fake_drone import FakeDrone
 from ardrone_autoland.sim.scenario import Scenario
 
