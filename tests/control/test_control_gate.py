@@ -180,3 +180,13 @@ def test_a_blind_wait_is_bounded_then_it_lands() -> None:
     assert cmd.gaz == 0.0
     cmd, _ = step(u, obs(late, (0.07, 0.0, 0.3)), CFG)
     assert cmd.gaz < 0.0
+
+
+def test_sunk_into_the_ground_effect_it_cuts_wherever_the_landing_point_is() -> None:
+    # Committed, blind, 4.5 cm off (the landing point is not good enough to cut at 0.19 m)
+    s = replace(descending(gate_since_s=9.0), committed_s=9.0)
+    _, s2 = step(s, obs(10.0, (0.045, 0.0, 0.19), fix_s=8.0), CFG)
+    assert s2.phase is Phase.DESCEND
+    # ... but sunk to 0.12 m the hold only swings there: cut.
+    _, s3 = step(s2, obs(10.1, (0.045, 0.0, 0.12), fix_s=8.0), CFG)
+    assert s3.phase is Phase.TOUCHDOWN

@@ -98,6 +98,9 @@ class ControllerConfig:
     # The hold happens this far above the touchdown height: the climb rate lags gaz by
     # ~0.3 s, so a hold started lower sinks towards the ground effect.
     touchdown_hold_margin_m: float = 0.05
+    # Sunk this far below the touchdown height (in the ground effect, where the hold has
+    # little authority and only swings): cut now, aligned, wherever the landing point is.
+    ground_cut_margin_m: float = 0.07
     gate_integral: bool = True  # the velocity integral runs while waiting at the gate
     gate_in_calm: bool = True  # False: the gate only once gusts pushed the descent off
     blind_descent_gaz: float = 0.6
@@ -117,9 +120,10 @@ class ControllerConfig:
     # drag model_drag_per_s; the landing point leads by the measured delay plus
     # fall_time_s (the 0.2 s drop after the cut), or gate_lead_s if that is longer.
     gain_margin: float = 2.2
-    # The position hold (hold_kp) and the velocity integral (velocity_ki) are scaled by
-    # reference_delay_s / measured delay (latency + attitude lag + estimate_delay_s) once
-    # that delay is longer than the one they were tuned at (0 = never scaled).
+    # The position hold (hold_kp) is scaled by reference_delay_s / measured delay (latency
+    # + attitude lag + estimate_delay_s) once that delay is longer than the one it was
+    # tuned at (0 = never scaled). The velocity integral is not: it learns the trim error,
+    # slowly, and a weaker one let a 300 ms drone slide 5 cm off during the descent.
     reference_delay_s: float = 0.3
     estimate_delay_s: float = 0.05
     model_drag_per_s: float = 0.58
@@ -280,6 +284,8 @@ def transition(
             # After touchdown_max_wait_s blind, land anyway: hovering blind only drifts.
             placed = landing_point_ok(obs, config) or bottom_wait_over(state, obs, config)
         if z < config.touchdown_altitude_m and aligned and placed:
+            return enter(state, Phase.TOUCHDOWN, now)
+        if z < config.touchdown_altitude_m - config.ground_cut_margin_m and aligned:
             return enter(state, Phase.TOUCHDOWN, now)
         return state
     if unseen_s > config.marker_lost_s:

@@ -47,8 +47,8 @@ def critical_gain(response: LoopResponse, extra_delay_s: float, drag_per_s: floa
 def delay_scale(
     response: LoopResponse | None, reference_delay_s: float, extra_delay_s: float
 ) -> float:
-    """The factor for the outer loops (the position hold and the velocity integral): their
-    bandwidth must stay well below the velocity loop's, which falls as ``1 / delay``. 1 up
+    """The factor for the outer loop (the position hold): its bandwidth must stay well
+    below the velocity loop's, which falls as ``1 / delay``. 1 up
     to the delay the gains were tuned at (``reference_delay_s``: latency + attitude lag +
     the filter's lag), ``reference / delay`` beyond it."""
     if response is None or reference_delay_s <= 0.0:

@@ -118,9 +118,8 @@ def _move(
     if integrate and state.last_time_s is not None and config.velocity_ki > 0.0:
         dt = min(0.1, max(0.0, obs.time_s - state.last_time_s))
         lim = config.velocity_integral_limit
-        ki = config.velocity_ki * _outer_scale(obs, config)
-        bx = _clamp(bx + ki * (v_des[0] - vx) * dt, lim)
-        by = _clamp(by + ki * (v_des[1] - vy) * dt, lim)
+        bx = _clamp(bx + config.velocity_ki * (v_des[0] - vx) * dt, lim)
+        by = _clamp(by + config.velocity_ki * (v_des[1] - vy) * dt, lim)
     holding_centre = state.phase in (Phase.ALIGN, Phase.DESCEND)
     kp = config.hold_velocity_kp if holding_centre and state.gusty else config.velocity_kp
     limit = velocity_gain_limit(
