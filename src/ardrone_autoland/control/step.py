@@ -16,6 +16,7 @@ from ardrone_autoland.control.phases import (
     gate_enabled,
     gate_open,
     horizontal_error,
+    landing_lead_s,
     landing_point_ok,
     marker_seen,
     over_centre,
@@ -240,7 +241,10 @@ def _command(
     elif not over_centre(obs, config):
         if not (late and z < config.blind_altitude_m):
             gaz = 0.0  # pushed off the centre (a gust): hold the height until back over it
-    elif gate and config.blind_altitude_m <= z < config.gate_altitude_m:
+    elif gate and config.blind_altitude_m <= z and _sunk_to(obs, config) < config.gate_altitude_m:
+        # The gate is reached where the drone will be once a stop acts: a slow drone
+        # (300 ms command latency, a lagging climb rate) sank 15 cm past a 0.55 m gate
+        # after its gaz 0, out of the band where the marker is seen.
         # (Below the blind altitude uncommitted, e.g. overshooting the gate, the gate
         # could never open on a fresh fix: the over-centre test above decides there.)
         since = now if state.gate_since_s is None else state.gate_since_s
@@ -253,6 +257,12 @@ def _command(
     if aligned:
         yaw = 0.0
     return _move(_hold(obs, config), obs, config, gaz, yaw, state)
+
+
+def _sunk_to(obs: Observation, config: ControllerConfig) -> float:
+    """The altitude the drone will have sunk to when a command sent now acts."""
+    vz = min(0.0, obs.estimate.velocity_m_s[2])
+    return obs.estimate.position_m[2] + vz * landing_lead_s(obs, config)
 
 
 def _finite_observation(obs: Observation) -> bool:
