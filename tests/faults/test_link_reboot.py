@@ -17,6 +17,7 @@ import pytest
 
 from ardrone_autoland.drone import Drone
 from ardrone_autoland.errors import DroneRebootedError, LinkLostError
+from ardrone_autoland.groundstation.types import FlightPhase, MissionUpdate
 from ardrone_autoland.mission import run_landing
 from ardrone_autoland.protocol.navdata import CtrlState, DroneState
 from ardrone_autoland.sim.fake_drone import FakeDrone
@@ -143,14 +144,24 @@ async def test_a_reboot_after_the_link_timeout_is_still_told_apart_by_bootstrap_
 async def test_the_mission_aborts_on_a_reboot_and_the_rebooted_drone_stays_down() -> None:
     # With video: a drone taken over flies its landing only once the frames flow.
     async with _flying(video=True) as (rig, drone):
+        landing = asyncio.Event()
 
-        async def reboot_soon() -> None:
-            await asyncio.sleep(1.0)
+        def on_update(update: MissionUpdate) -> None:
+            if update.phase not in (FlightPhase.PREFLIGHT, FlightPhase.TAKEOFF):
+                landing.set()
+
+        async def reboot_during_the_landing() -> None:
+            # Once the pilot flies (not after a fixed time): at load 8 the fake's first
+            # video frames take over a second, and a fake closed while its video worker
+            # still builds them is down for longer than the 1 s navdata timeout, which
+            # is the link-lost path of the test above, not this one.
+            async with asyncio.timeout(60.0):
+                await landing.wait()
             await rig.reboot(down_s=0.2)
 
-        task = asyncio.create_task(reboot_soon())
+        task = asyncio.create_task(reboot_during_the_landing())
         with pytest.raises(DroneRebootedError):
-            await run_landing(drone, takeoff=False)
+            await run_landing(drone, takeoff=False, on_update=on_update)
         await task
         await asyncio.sleep(0.5)
     assert rig.states_after_boot and not (rig.states_after_boot & _AIRBORNE)

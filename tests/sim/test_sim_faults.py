@@ -6,6 +6,8 @@ import asyncio
 import dataclasses
 import itertools
 import statistics
+import time
+from collections.abc import Callable
 from typing import Any
 
 import click
@@ -313,47 +315,97 @@ STILL = Scenario(
 @dataclasses.dataclass
 class _Video:
     frames: list[PaveFrame]
-    arrival_s: list[float]  # loop time of each frame's arrival, minus the drone's start
+    arrival_s: list[float]  # the drone's clock at each frame's arrival
+    stalled: list[int]  # the drone's count of stalled frame periods at each arrival
+    live: int  # frames that arrived while the drone ran (the rest: read after it closed)
     eof_s: float | None  # when the server closed the connection, same clock
     resyncs: int
     drone: FakeDrone
 
 
-async def _video(scenario: Scenario, duration_s: float) -> _Video:
-    async with FakeDrone(scenario=scenario) as drone:
-        loop = asyncio.get_running_loop()
+# Runs wait for frames, never count them in a time window: at load 8 on 2 cores the fake
+# drone renders 5-8 frames a second instead of 30, so the timeout is generous.
+VIDEO_TIMEOUT_S = 120.0
+
+
+async def _video(
+    scenario: Scenario, until: Callable[[_Video], bool], timeout_s: float = VIDEO_TIMEOUT_S
+) -> _Video:
+    """Read the fake drone's video until ``until(video)`` holds or the server hangs up.
+
+    Then the drone is closed and what it had written is read to the end, so its counters
+    and the frames received describe the same stream (nothing left in flight)."""
+    drone = FakeDrone(scenario=scenario)
+    v = _Video([], [], [], 0, None, 0, drone)
+    framer = PaveFramer()
+
+    def take(data: bytes) -> None:
+        new = framer.feed(data)
+        v.frames.extend(new)
+        v.arrival_s.extend([drone.now_s()] * len(new))
+        v.stalled.extend([drone.stats.video_frames_stalled] * len(new))
+        v.resyncs = framer.resyncs
+
+    async with drone:
         reader, writer = await asyncio.open_connection("127.0.0.1", drone.video_port)
-        framer, frames, times = PaveFramer(), [], []
-        eof_s = None
         try:
-            async with asyncio.timeout(duration_s):
-                while True:
+            async with asyncio.timeout(timeout_s):
+                while not until(v):
                     data = await reader.read(65536)
                     if not data:
-                        eof_s = drone.now_s()
+                        v.eof_s = drone.now_s()
                         break
-                    new = framer.feed(data)
-                    frames.extend(new)
-                    times.extend([drone.now_s()] * len(new))
+                    take(data)
         except TimeoutError:
-            pass
-        finally:
             writer.close()
-        assert loop  # the drone's clock is the loop's
-        return _Video(frames, times, eof_s, framer.resyncs, drone)
+            pytest.fail(f"{len(v.frames)} frames in {timeout_s:g} s: {drone.stats}")
+        v.live = len(v.frames)
+    try:
+        async with asyncio.timeout(10.0):
+            while data := await reader.read(65536):
+                take(data)
+    finally:
+        writer.close()
+    return v
 
 
-async def test_video_latency_delays_the_frames() -> None:
+def _frames(n: int) -> Callable[[_Video], bool]:
+    return lambda v: len(v.frames) >= n
+
+
+@pytest.fixture
+def encoded_s(monkeypatch: pytest.MonkeyPatch) -> dict[int, float]:
+    """When each frame left the fake drone's encoder, by its PaVE timestamp (loop clock).
+
+    The latency knobs act after that: measured from there, the machine's render + encode
+    time (tens of ms idle, over 100 ms at load 8) is not part of the delay measured."""
+    times: dict[int, float] = {}
+    frame = VideoPipeline.frame
+
+    def timed(self: VideoPipeline, *args: Any, **kwargs: Any) -> bytes:
+        data = frame(self, *args, **kwargs)
+        times[int(args[3])] = time.monotonic()  # zerolatency x264: this call's frame
+        return data
+
+    monkeypatch.setattr(VideoPipeline, "frame", timed)
+    return times
+
+
+async def test_video_latency_delays_the_frames(encoded_s: dict[int, float]) -> None:
     def delays(v: _Video) -> list[float]:
-        # PaVE timestamps are the server's clock when the frame was rendered.
-        return [t - f.timestamp_ms / 1000.0 for f, t in zip(v.frames, v.arrival_s, strict=True)]
+        # From the encoder to the client; asyncio's clock is time.monotonic.
+        t0 = v.drone._t0
+        return [
+            t + t0 - encoded_s[f.timestamp_ms]
+            for f, t in zip(v.frames[: v.live], v.arrival_s[: v.live], strict=True)
+        ]
 
-    # The fastest frame of each run: render + encode time varies with the machine's load,
-    # its minimum much less.
-    base = delays(await _video(Scenario(**ABOVE), 0.8))
-    late = delays(await _video(Scenario(**ABOVE, video_latency_s=0.3), 1.0))
-    assert min(late) - min(base) == pytest.approx(0.3, abs=0.04)
-    jittery = delays(await _video(Scenario(**ABOVE, video_jitter_s=0.3, seed=3), 1.5))
+    base = delays(await _video(Scenario(**ABOVE), _frames(15)))
+    late = delays(await _video(Scenario(**ABOVE, video_latency_s=0.3), _frames(15)))
+    # Every frame waits at least the latency; the fastest of each run differ by it.
+    assert min(late) >= 0.3
+    assert min(late) - min(base) == pytest.approx(0.3, abs=0.03)
+    jittery = delays(await _video(Scenario(**ABOVE, video_jitter_s=0.3, seed=3), _frames(30)))
 
     def spread(xs: list[float]) -> float:
         return float(np.percentile(xs, 90) - np.percentile(xs, 10))
@@ -362,19 +414,31 @@ async def test_video_latency_delays_the_frames() -> None:
     assert spread(jittery) > spread(base) + 0.1
 
 
+def _stalled_between_frames(v: _Video) -> bool:
+    return any(b > a for a, b in itertools.pairwise(v.stalled))
+
+
 async def test_video_stalls_leave_gaps() -> None:
-    v = await _video(Scenario(**ABOVE, video_stall_rate_hz=3.0, seed=1), 1.5)
+    scenario = Scenario(**ABOVE, video_stall_rate_hz=3.0, seed=1)
+    # Until a frame arrived after a stall, and a few more.
+    v = await _video(scenario, lambda v: _stalled_between_frames(v) and v.stalled[-1] > 5)
     assert v.drone.stats.video_frames_stalled > 5
-    assert np.diff(v.arrival_s).max() > 0.4  # a 0.5 s stall
+    # A 0.5 s stall: no frame was rendered for that long (the server's PaVE timestamps,
+    # whole ms) and none arrived.
+    rendered_ms = np.diff([f.timestamp_ms for f in v.frames])
+    assert rendered_ms.max() >= 1000.0 * scenario.video_stall_s - 2
+    assert np.diff(v.arrival_s[: v.live]).max() > 0.4
     nums = [f.frame_number for f in v.frames]
     assert nums == list(range(nums[0], nums[0] + len(nums)))  # stalled, not dropped mid-way
 
 
 async def test_video_disconnects_close_the_connection() -> None:
-    v = await _video(Scenario(**ABOVE, video_disconnect_rate_hz=4.0), 3.0)
+    v = await _video(Scenario(**ABOVE, video_disconnect_rate_hz=4.0), lambda v: False)
     assert v.drone.stats.video_disconnects == 1
-    assert v.eof_s is not None and v.eof_s < 2.5  # the server hung up; we did not
+    assert v.eof_s is not None  # the server hung up; we did not
     assert not v.drone.video_connected
+    # Within a few frame periods (4 Hz of 30), and every frame sent arrived before the end.
+    assert len(v.frames) == v.drone.stats.video_frames_sent < 60
 
 
 def _still_reference(n: int) -> dict[int, bytes]:
@@ -386,19 +450,23 @@ def _still_reference(n: int) -> dict[int, bytes]:
 
 
 async def test_video_corruption_damages_that_fraction_of_frames() -> None:
-    # The reference is built offline and indexed by frame number: on a loaded machine a
-    # 1 s run delivers anywhere from 15 to 30 frames, and x264's later P frames differ
-    # from the earlier ones of the same picture, so two runs cannot be compared as sets.
-    reference = _still_reference(60)
-    clean = await _video(STILL, 1.0)
-    assert len(clean.frames) > 10
+    # Compared by frame number with a reference built offline: x264's later P frames
+    # differ from the earlier ones of the same picture, so two runs cannot be compared as
+    # sets. Each run stops after a number of frames, and the frames in flight are read
+    # after the drone closed, so every frame counted as sent was received or lost.
+    clean = await _video(STILL, _frames(20))
+    corrupt = await _video(
+        dataclasses.replace(STILL, video_corruption=0.5, seed=2),
+        lambda v: v.drone.stats.video_frames_sent >= 30,
+    )
+    built = corrupt.drone.stats.video_frames_sent
+    reference = _still_reference(max(built, clean.drone.stats.video_frames_sent) + 1)
+    assert len(clean.frames) == clean.drone.stats.video_frames_sent >= 20
     # Byte-identical to the socketless render: nothing random in a clean, still run.
     assert all(reference.get(f.frame_number) == f.payload for f in clean.frames)
-    corrupt = await _video(dataclasses.replace(STILL, video_corruption=0.5, seed=2), 1.0)
     damaged = sum(reference.get(f.frame_number) != f.payload for f in corrupt.frames)
     damaged += corrupt.resyncs
     assert corrupt.drone.stats.video_bytes_corrupted > 0
-    built = corrupt.drone.stats.video_frames_sent
     assert damaged / built == pytest.approx(0.5, abs=0.2)
     # A flip in a header's payload_size can spoil the next frame too, until resync.
     assert damaged >= corrupt.drone.stats.video_bytes_corrupted
