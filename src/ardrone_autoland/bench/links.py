@@ -16,9 +16,9 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from ardrone_autoland.errors import ProtocolError
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol import navdata as nd
+from ardrone_autoland.protocol.navdata_filter import Accepted, NavdataFilter
 from ardrone_autoland.sim.faults import AtFaults, FrameFate, NavdataFaults, VideoFaults
 from ardrone_autoland.sim.scenario import Scenario
 
@@ -28,6 +28,8 @@ VIDEO_RECONNECT_S = 0.1
 KEEPALIVE_PERIOD_S = 0.03  # transport.at.AtChannel: the SDK's 30 ms AT period
 PCMD_HOLD_S = 1.0  # transport.at.AtChannel: a PCMD not renewed falls back to hover
 EMERGENCY_HOLD_S = 1.0  # Drone.emergency(hold_s=1.0)
+NAVDATA_TIMEOUT_S = 1.0  # Drone(navdata_timeout_s=1.0)
+DRONE_HOST = "192.168.1.1"  # where the client expects navdata from, and where it comes from
 
 
 @dataclass(slots=True)
@@ -52,14 +54,18 @@ class FaultStats:
 
 
 class NavdataLink:
-    """Navdata datagrams from the drone to the client, and the client's drop rules."""
+    """Navdata datagrams from the drone to the client, and the client's acceptance rules
+    (:class:`~ardrone_autoland.protocol.navdata_filter.NavdataFilter`, as in
+    ``transport.navdata.NavdataChannel``)."""
 
     def __init__(self, scenario: Scenario, stats: FaultStats) -> None:
         self.faults = NavdataFaults(scenario, scenario.rng("navdata"), stats)
         self.stats = stats
         self._heap: list[tuple[float, int, bytes]] = []
         self._n = 0
-        self._last_sequence: int | None = None
+        self.filter = NavdataFilter(
+            DRONE_HOST, at.NAVDATA_PORT, timeout_s=NAVDATA_TIMEOUT_S, started_s=0.0
+        )
 
     def send(self, now_s: float, packet: bytes) -> None:
         out, delay_s = self.faults.apply(packet)
@@ -72,19 +78,12 @@ class NavdataLink:
         out = []
         while self._heap and self._heap[0][0] <= now_s + 1e-12:
             t_s, _, data = heapq.heappop(self._heap)
-            # What the client's navdata channel does: drop what fails to parse, and late
-            # or duplicated datagrams (sequence not newer, modulo 2**32).
-            try:
-                packet = nd.parse_navdata(data)
-            except ProtocolError:
-                self.stats.navdata_dropped_invalid += 1
-                continue
-            last = self._last_sequence
-            if last is not None and not nd.sequence_is_newer(packet.sequence, last):
-                self.stats.navdata_dropped_old += 1
-                continue
-            self._last_sequence = packet.sequence
-            out.append((t_s, packet))
+            for event in self.filter.receive(data, DRONE_HOST, at.NAVDATA_PORT, t_s):
+                if isinstance(event, Accepted):
+                    out.append((t_s, event.navdata))
+        counts = self.filter.counts
+        self.stats.navdata_dropped_invalid = counts.dropped_invalid
+        self.stats.navdata_dropped_old = counts.dropped_old
         return out
 
 
