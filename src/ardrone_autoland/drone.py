@@ -198,7 +198,6 @@ class Drone:
         self._ids_ready = False
         self._comwdg_sent = 0
         self._last_comwdg_s = -math.inf
-        self._emergency_from: bool | None = None
         # Whether navdata showed the drone flying since the last takeoff() (or connect).
         self._seen_flying = False
         self._rebooted: str | None = None
@@ -429,14 +428,8 @@ class Drone:
             self._comwdg_sent += 1
             at.send(at_codec.Comwdg())
             log.info("comwdg_sent", sequence=sample.navdata.sequence)
-        if (
-            self._emergency_from is not None
-            and at.emergency_pending
-            and bool(state & DroneState.EMERGENCY) != self._emergency_from
-        ):
-            # The drone took the toggle: stop holding the bit, or it would toggle back.
-            at.clear_emergency()
-            self._emergency_from = None
+        # The drone took a held toggle: the bit is no longer held, or it would toggle back.
+        at.emergency_seen(bool(state & DroneState.EMERGENCY))
 
     # -- streams ---------------------------------------------------------------------------
 
@@ -488,18 +481,18 @@ class Drone:
         """
         at, _, _ = self._channels()
         sample = self.navdata_latest
-        self._emergency_from = bool(sample.state & DroneState.EMERGENCY) if sample else None
+        was_emergency = bool(sample.state & DroneState.EMERGENCY) if sample else None
         at.set_fly(False)
-        at.pulse_emergency(monotonic_s() + hold_s)
+        at.pulse_emergency(monotonic_s() + hold_s, was_emergency=was_emergency)
         demo = sample.demo if sample is not None else None
         altitude_m = float(demo.altitude_m) if demo is not None else None
-        expected = self._emergency_from is True or (
+        expected = was_emergency is True or (
             altitude_m is not None and altitude_m <= _TOUCHDOWN_CUT_MAX_ALTITUDE_M
         )
         # A cut at touchdown height ends every normal landing, and leaving emergency is a
         # reset: both are expected. A cut higher up is a real emergency.
         (log.info if expected else log.warning)(
-            "emergency_toggled", was_emergency=self._emergency_from, altitude_m=altitude_m
+            "emergency_toggled", was_emergency=was_emergency, altitude_m=altitude_m
         )
 
     async def clear_emergency(
@@ -558,7 +551,6 @@ class Drone:
         )
         if not cleared:
             at.clear_emergency()
-            self._emergency_from = None
             raise CommandRefusedError(
                 f"the drone stayed in emergency {timeout_s:g} s after the toggle; "
                 "its cause may persist (a blocked motor, a fault): check the drone"

@@ -12,12 +12,13 @@ faults.AtFaults`).
 from __future__ import annotations
 
 import heapq
-import math
 from collections import deque
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from ardrone_autoland.protocol import at
 from ardrone_autoland.protocol import navdata as nd
+from ardrone_autoland.protocol.at_state import KEEPALIVE_PERIOD_S, PCMD_HOLD_S, AtCommandState
 from ardrone_autoland.protocol.navdata_filter import Accepted, NavdataFilter
 from ardrone_autoland.sim.faults import AtFaults, FrameFate, NavdataFaults, VideoFaults
 from ardrone_autoland.sim.scenario import Scenario
@@ -25,8 +26,6 @@ from ardrone_autoland.sim.scenario import Scenario
 # The client's first reconnect delay after a dropped video connection
 # (transport.video.VideoChannel reconnect_min_s, Drone(video_reconnect_min_s=0.1)).
 VIDEO_RECONNECT_S = 0.1
-KEEPALIVE_PERIOD_S = 0.03  # transport.at.AtChannel: the SDK's 30 ms AT period
-PCMD_HOLD_S = 1.0  # transport.at.AtChannel: a PCMD not renewed falls back to hover
 EMERGENCY_HOLD_S = 1.0  # Drone.emergency(hold_s=1.0)
 NAVDATA_TIMEOUT_S = 1.0  # Drone(navdata_timeout_s=1.0)
 DRONE_HOST = "192.168.1.1"  # where the client expects navdata from, and where it comes from
@@ -151,69 +150,58 @@ class AtLink:
 
 
 class ClientCommands:
-    """The Drone client's command state (``drone.Drone`` over ``transport.at.AtChannel``):
+    """The Drone client's commands (``drone.Drone`` over ``transport.at.AtChannel``) on the
+    client's command state (:class:`~ardrone_autoland.protocol.at_state.AtCommandState`):
     REF with the take-off bit and a held emergency bit, and the current PCMD, sent when
     they change and repeated every 30 ms; a PCMD not renewed within 1 s becomes hover."""
 
     def __init__(self, link: AtLink, *, fly: bool = False) -> None:
         self.link = link
-        self.fly = fly
-        self.pcmd: at.Pcmd = at.HOVER
-        self._pcmd_set_s = 0.0
-        self._emergency_until_s = -math.inf
-        self._emergency_from: bool | None = None
-        self._seq = 0
-        self._next_keepalive_s = 0.0
+        self.state = AtCommandState(keepalive_period_s=KEEPALIVE_PERIOD_S, pcmd_hold_s=PCMD_HOLD_S)
+        self.state.set_fly(fly)
+        self.state.start_keepalive(0.0)
 
-    def send(self, now_s: float, commands: list[at.AtCommand]) -> None:
+    @property
+    def fly(self) -> bool:
+        return self.state.fly
+
+    @property
+    def pcmd(self) -> at.Pcmd:
+        return self.state.pcmd
+
+    def send(self, now_s: float, commands: Iterable[at.AtCommand]) -> None:
         """Encode ``commands`` with the next sequence numbers and send them now."""
-        encoded = []
-        for command in commands:
-            self._seq += 1
-            encoded.append(at.encode(command, self._seq))
-        for datagram in at.pack(encoded):
+        for datagram in at.pack(self.state.number(commands)):
             self.link.send(now_s, datagram)
 
-    def _state(self, now_s: float) -> list[at.AtCommand]:
-        if self.pcmd is not at.HOVER and now_s - self._pcmd_set_s > PCMD_HOLD_S:
-            self.pcmd = at.HOVER
-        ref = at.Ref(takeoff=self.fly, emergency=now_s < self._emergency_until_s)
-        return [ref, self.pcmd]
-
     def set_pcmd(self, pcmd: at.Pcmd, now_s: float) -> None:
-        self.pcmd, self._pcmd_set_s = pcmd, now_s
+        self.state.set_pcmd(pcmd, now_s)
         self.send(now_s, [pcmd])
 
     def set_fly(self, fly: bool, now_s: float) -> None:
-        self.fly = fly
-        self.send(now_s, self._state(now_s))
+        self.state.set_fly(fly)
+        self.send(now_s, self.state.state(now_s))
 
+    # Drone.takeoff, land and emergency send an extra datagram or two the bench does not
+    # (a PCMD before the REF); the stored bench results are flown without them.
     def takeoff(self, now_s: float) -> None:
-        self._emergency_until_s = -math.inf
-        self.pcmd = at.HOVER
+        self.state.clear_emergency()
+        self.state.set_pcmd(at.HOVER, now_s)
         self.set_fly(True, now_s)
 
     def land(self, now_s: float) -> None:
-        self.pcmd = at.HOVER
+        self.state.set_pcmd(at.HOVER, now_s)
         self.set_fly(False, now_s)
 
     def emergency(self, now_s: float, emergency_now: bool | None) -> None:
-        self._emergency_from = emergency_now
-        self._emergency_until_s = now_s + EMERGENCY_HOLD_S
+        self.state.pulse_emergency(now_s + EMERGENCY_HOLD_S, was_emergency=emergency_now)
         self.set_fly(False, now_s)
 
-    def on_navdata(self, state: int) -> None:
+    def on_navdata(self, state: int, now_s: float) -> None:
         """The SDK's rule: hold the emergency bit until the drone's emergency state changes."""
-        if (
-            self._emergency_from is not None
-            and bool(state & nd.DroneState.EMERGENCY) != self._emergency_from
-        ):
-            self._emergency_until_s = -math.inf
-            self._emergency_from = None
+        self.state.emergency_seen(bool(state & nd.DroneState.EMERGENCY), now_s)
 
     def keepalive(self, now_s: float) -> None:
-        if now_s >= self._next_keepalive_s - 1e-12:
-            self.send(now_s, self._state(now_s))
-            self._next_keepalive_s += KEEPALIVE_PERIOD_S
-            if self._next_keepalive_s < now_s:
-                self._next_keepalive_s = now_s + KEEPALIVE_PERIOD_S
+        repeated = self.state.keepalive(now_s)
+        if repeated is not None:
+            self.send(now_s, repeated)

@@ -255,7 +255,7 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
 
         # --- the ground station's side: receive, fuse, decide, send ------------------
         for t_arr, packet in nav_link.received(now):
-            client.on_navdata(int(packet.state))
+            client.on_navdata(int(packet.state), t_arr)
             reading_in = nav_reading_from_navdata(packet, t_arr)
             if reading_in is not None:
                 core.on_navdata(

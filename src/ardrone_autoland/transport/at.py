@@ -1,21 +1,21 @@
 """The AT command channel: UDP to port 5556, one sequence counter, a 30 ms keepalive.
 
-All encoding goes through `ardrone_autoland.protocol.at`; this module only owns the socket,
-the counter and the timer. The drone drops to hover after 2 s without a command (its link
-watchdog) and ignores commands whose sequence number is not newer than the last it took, so
-every command of this client, keepalive or not, takes its number from the one counter here.
+All encoding goes through `ardrone_autoland.protocol.at`, and the command state (REF's bits,
+the current PCMD, the sequence counter, the keepalive schedule) is
+`ardrone_autoland.protocol.at_state.AtCommandState`; this module owns the socket, the clock
+and the timer.
 """
 
 from __future__ import annotations
 
 import asyncio
-import math
 from collections.abc import Callable, Iterable
 
 import structlog
 
 from ardrone_autoland.clock import monotonic_s
 from ardrone_autoland.protocol import at as at_codec
+from ardrone_autoland.protocol.at_state import AtCommandState
 from ardrone_autoland.transport.streams import cancel_and_wait
 
 log = structlog.get_logger(__name__)
@@ -67,19 +67,11 @@ class AtChannel:
         keepalive_period_s: float = 0.03,
         pcmd_hold_s: float | None = 1.0,
     ) -> None:
-        if not keepalive_period_s > 0:
-            raise ValueError("keepalive_period_s must be > 0")
+        self._state = AtCommandState(keepalive_period_s=keepalive_period_s, pcmd_hold_s=pcmd_hold_s)
         self._addr = (host, port)
-        self._period_s = keepalive_period_s
-        self._pcmd_hold_s = pcmd_hold_s
-        self._seq = 0
         self._transport: asyncio.DatagramTransport | None = None
         self._task: asyncio.Task[None] | None = None
         self.stats = AtStats()
-        self._fly = False
-        self._emergency_until_s = -math.inf
-        self._pcmd: at_codec.Pcmd = at_codec.HOVER
-        self._pcmd_set_s = 0.0
         # Called with each send error the socket reports (ICMP port unreachable: nothing
         # listens on the drone's AT port, so the drone program is not running).
         self.error_listeners: list[Callable[[Exception], None]] = []
@@ -89,60 +81,61 @@ class AtChannel:
     @property
     def fly(self) -> bool:
         """Whether REF carries the take-off bit (what we last asked for)."""
-        return self._fly
+        return self._state.fly
 
     @property
     def pcmd(self) -> at_codec.Pcmd:
-        return self._pcmd
+        return self._state.pcmd
 
     @property
     def sequence(self) -> int:
         """The last sequence number used."""
-        return self._seq
-
-    def _ref(self, now_s: float) -> at_codec.Ref:
-        return at_codec.Ref(takeoff=self._fly, emergency=now_s < self._emergency_until_s)
+        return self._state.sequence
 
     def set_fly(self, fly: bool) -> None:
         """Set the REF take-off bit and send REF + PCMD now (the keepalive repeats it)."""
-        self._fly = fly
+        self._state.set_fly(fly)
         self.send_state()
 
-    def pulse_emergency(self, until_s: float) -> None:
-        """Keep the REF emergency bit set until `until_s` (or `clear_emergency`).
+    def pulse_emergency(self, until_s: float, *, was_emergency: bool | None = None) -> None:
+        """Keep the REF emergency bit set until `until_s` (or `clear_emergency`, or
+        `emergency_seen` showing the drone's emergency state no longer `was_emergency`).
 
         The SDK says to hold the bit until the drone's emergency state changes; a single
         datagram could be lost.
         """
-        self._emergency_until_s = until_s
+        self._state.pulse_emergency(until_s, was_emergency=was_emergency)
         self.send_state()
 
     def clear_emergency(self) -> None:
-        self._emergency_until_s = -math.inf
+        self._state.clear_emergency()
 
     @property
     def emergency_pending(self) -> bool:
-        return monotonic_s() < self._emergency_until_s
+        return self._state.emergency_pending(monotonic_s())
+
+    def emergency_seen(self, emergency: bool) -> bool:
+        """The drone's emergency state now; True when the held toggle was taken (the
+        bit is no longer held)."""
+        return self._state.emergency_seen(emergency, monotonic_s())
 
     def set_pcmd(self, pcmd: at_codec.Pcmd) -> None:
         """Make `pcmd` the current motion command and send it now."""
-        self._pcmd = pcmd
-        self._pcmd_set_s = monotonic_s()
+        self._state.set_pcmd(pcmd, monotonic_s())
         self.send(pcmd)
 
     def send_state(self) -> None:
-        now_s = monotonic_s()
-        self.send(self._ref(now_s), self._current_pcmd(now_s))
+        self.send(*self._repeated(monotonic_s()))
 
-    def _current_pcmd(self, now_s: float) -> at_codec.Pcmd:
-        if (
-            self._pcmd is not at_codec.HOVER
-            and self._pcmd_hold_s is not None
-            and now_s - self._pcmd_set_s > self._pcmd_hold_s
-        ):
-            log.info("pcmd_expired", hold_s=self._pcmd_hold_s)
-            self._pcmd = at_codec.HOVER
-        return self._pcmd
+    def _repeated(self, now_s: float) -> tuple[at_codec.Ref, at_codec.Pcmd]:
+        expiries = self._state.pcmd_expiries
+        state = self._state.state(now_s)
+        self._log_expiry(expiries)
+        return state
+
+    def _log_expiry(self, expiries_before: int) -> None:
+        if self._state.pcmd_expiries != expiries_before:
+            log.info("pcmd_expired", hold_s=self._state.pcmd_hold_s)
 
     # -- sending ---------------------------------------------------------------------------
 
@@ -156,10 +149,7 @@ class AtChannel:
         self._send(commands)
 
     def _send(self, commands: Iterable[at_codec.AtCommand]) -> int:
-        encoded = []
-        for command in commands:
-            self._seq += 1
-            encoded.append(at_codec.encode(command, self._seq))
+        encoded = self._state.number(commands)
         if self._transport is None or self._transport.is_closing():
             log.debug("at_send_while_closed", commands=len(encoded))
             return 0
@@ -186,19 +176,16 @@ class AtChannel:
             self._task = asyncio.create_task(self._keepalive(), name="ardrone-at-keepalive")
 
     async def _keepalive(self) -> None:
-        # A deadline schedule rather than sleep(period) in a loop, so a late wake-up does
-        # not push every later send back; after a long stall it restarts from now instead
-        # of bursting to catch up.
-        next_s = monotonic_s()
+        state = self._state
+        state.start_keepalive(monotonic_s())
         while True:
-            now_s = monotonic_s()
-            if now_s >= next_s:
-                self._send((self._ref(now_s), self._current_pcmd(now_s)))
+            expiries = state.pcmd_expiries
+            repeated = state.keepalive(monotonic_s())
+            if repeated is not None:
+                self._log_expiry(expiries)
+                self._send(repeated)
                 self.stats.keepalives_sent += 1
-                next_s += self._period_s
-                if next_s < now_s:
-                    next_s = now_s + self._period_s
-            await asyncio.sleep(max(0.0, next_s - monotonic_s()))
+            await asyncio.sleep(max(0.0, state.next_keepalive_s - monotonic_s()))
 
     async def stop_keepalive(self) -> None:
         task, self._task = self._task, None
@@ -210,4 +197,4 @@ class AtChannel:
         finally:
             if self._transport is not None:
                 self._transport.close()
-        log.debug("at_closed", sequence=self._seq, datagrams=self.stats.datagrams_sent)
+        log.debug("at_closed", sequence=self._state.sequence, datagrams=self.stats.datagrams_sent)
