@@ -80,9 +80,20 @@ def fuse_altitude(sonar_m: float, vision_m: float, sonar_weight: float = 0.7) ->
     return sonar_weight * sonar_m + (1.0 - sonar_weight) * vision_m
 
 
+LANDING_KALMAN = KalmanParams(
+    process_noise=(0.1, 0.1, 1.0, 1.0, 1.0, 1.0), process_noise_per_s=True
+)
+
+
 @dataclass(frozen=True, slots=True)
 class EstimatorParams:
-    kalman: KalmanParams = field(default_factory=KalmanParams)
+    # The paper's filter (KalmanParams()) adds its velocity process noise once per step,
+    # and a step is every navdata reading and every fix (45 a second): its velocity is
+    # then the last optical-flow reading, noise and all, and with a noisy floor the hold
+    # chased it (flow noise x3, the envelope: docs/tuning.md). Per second, 1 (m/s)^2/s
+    # lets the fixes and the readings average; the altitude's 1 m^2/s keeps it following
+    # the sonar about as fast as the paper's filter at 15 Hz (a real step in half a second).
+    kalman: KalmanParams = field(default_factory=lambda: LANDING_KALMAN)
     sonar_weight: float = 0.7  # eq. 27's w1; w2 = 1 - w1 on the vision altitude
     # Long enough to cover the worst video latency we accept; older fixes are dropped.
     history_s: float = 0.6
