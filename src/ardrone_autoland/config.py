@@ -78,11 +78,11 @@ class MissionConfig:
         "Wi-Fi, decoding); the PaVE timestamps give the extra delay of each slower frame.",
     )
     measure_video_latency: bool = setting(
-        False,
+        True,
         "Measure that base latency in flight, from the marker fixes against the navdata\n"
         "velocities (estimation/latency.py), and use the measurement once the drone has\n"
-        "moved enough to tell; video_latency_s is the value until then. Off by default\n"
-        "until the bench shows it never hurts (benchmarks/bench_latency.py).",
+        "moved enough to tell; video_latency_s is the value until then\n"
+        "(benchmarks/bench_latency.py, docs/tuning.md).",
     )
     measure_command_latency: bool = setting(
         True,
