@@ -157,13 +157,19 @@ def test_bench_cli_writes_a_repeatable_report(tmp_path) -> None:  # type: ignore
 
 
 @pytest.mark.slow
-def test_a_trial_over_the_landing_pad_lands() -> None:
+def test_a_trial_over_the_landing_pad_lands_on_ring_poses_below_the_main_marker_s_reach() -> None:
     # The bench renders the scenario's own scene, so the pad is flown when asked for,
     # and its detector knows the same layout.
     scenario = trial_scenario(Scenario(video_latency_s=0.1, landing_pad=True), 3)
     result = run_trial(scenario, _config(scenario, 3, record=True))
     assert result.success, result.summary()
     assert result.final_error_m <= 0.05
+    # The hand-over: once the 13 cm marker no longer fits the image (below ~0.28 m), the
+    # small ring markers alone give the pose down to the 0.20 m motor cut. In real time
+    # (`fly --sim`) that band lasts ~0.15 s and a loaded machine may process no frame in
+    # it; in virtual time the same core sees it every run.
+    assert result.ring_only_fixes >= 2, (result.ring_only_fixes, result.main_marker_lowest_m)
+    assert result.main_marker_lowest_m is not None and result.main_marker_lowest_m > 0.25
 
 
 # --- the scenario's wire faults, applied as the fake drone applies them ----------------

@@ -115,6 +115,11 @@ class TrialResult:
     command_latency_s: float | None = None
     flow_bias_m_s: tuple[float, float] | None = None
     true_flow_bias_m_s: tuple[float, float] | None = None
+    # Over a landing pad: the fixes fused whose pose came from the small markers
+    # alone (the main marker not among them), and the lowest camera height of a fix that
+    # used the main marker (None: none did).
+    ring_only_fixes: int = 0
+    main_marker_lowest_m: float | None = None
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -149,6 +154,8 @@ class _Detection:
         self.running: tuple[float, DetectionRequest, list[MarkerObservation]] | None = None
         self.waiting: tuple[FrameInfo, Any] | None = None
         self.replaced = 0
+        self.ring_only_fixes = 0
+        self.main_marker_lowest_m: float | None = None
 
     def frame(self, info: FrameInfo, image: Any, now_s: float) -> None:
         if self.running is not None:
@@ -169,7 +176,15 @@ class _Detection:
         while self.running is not None and self.running[0] <= now_s + 1e-12:
             done_s, request, found = self.running
             self.running = None
-            self.core.on_detections(request, found, done_s)
+            chosen = self.core.on_detections(request, found, done_s)
+            # An ambiguous pose is recorded but not fused by the core: not a fix.
+            if chosen is not None and chosen.marker_ids and not chosen.ambiguous:
+                if chosen.marker_id not in chosen.marker_ids:
+                    self.ring_only_fixes += 1
+                else:
+                    low = self.main_marker_lowest_m
+                    height_m = chosen.camera_position_m[2]
+                    self.main_marker_lowest_m = height_m if low is None else min(low, height_m)
             if self.waiting is not None:
                 info, image = self.waiting
                 self.waiting = None
@@ -334,6 +349,8 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
         phases=tuple(stats.phases),
         events=tuple(events),
         true_flow_bias_m_s=_true_flow_bias(sensor_state, scenario.sensors),
+        ring_only_fixes=worker.ring_only_fixes,
+        main_marker_lowest_m=worker.main_marker_lowest_m,
     )
 
 
