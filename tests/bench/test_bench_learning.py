@@ -57,10 +57,8 @@ def test_no_measurement_when_told_not_to() -> None:
 
 @pytest.mark.slow
 def test_learns_the_optical_flow_bias() -> None:
-    # A strong bias that stays put (long time constant): the truth to compare with.
-    sensors = SensorParams(
-        flow_bias_std_m_s=0.04, flow_bias_max_m_s=0.15, flow_bias_time_constant_s=200.0
-    )
+    # A strong constant bias (no random walk): the truth to compare with.
+    sensors = SensorParams(flow_bias_std_m_s=0.0, flow_bias_offset_m_s=(0.035, -0.025))
     result = _fly(Scenario(video_latency_s=0.1, sensors=sensors), 2)
     assert result.success, result.summary()
     assert result.flow_bias_m_s is not None and result.true_flow_bias_m_s is not None
