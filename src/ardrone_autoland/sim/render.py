@@ -344,7 +344,6 @@ class Renderer:
         self._floor_lut = _floor_tint(self.scene.floor_bgr)
         self._markers = tuple(self._make_marker(m) for m in self.scene.markers)
         self._distort_maps = self._make_distortion_maps()
-        self._noise_bank: NDArray[np.float32] | None = None
         w, h = self._size
         self._image_corners = np.array(
             [[0.0, 0.0, 1.0], [w - 1.0, 0.0, 1.0], [w - 1.0, h - 1.0, 1.0], [0.0, h - 1.0, 1.0]]
@@ -654,31 +653,28 @@ class Renderer:
                 c, r_wc, velocity_m_s, yaw_rate_rad_s, effects.exposure_s
             )
             if math.hypot(du, dv) >= 0.5:
-                out = _line_blur(img.astype(np.float32) if out is None else out, du, dv)
+                out = _line_blur(img if out is None else out, du, dv)
             if rot_px >= 0.5:
                 src = img.astype(np.float32) if out is None else out
                 out = np.asarray(cv2.GaussianBlur(src, (0, 0), rot_px / 2.0), np.float32)
         if effects.noise_std > 0.0 and rng is not None:
-            noise = self._noise(img.shape[:2], rng) * np.float32(effects.noise_std)
-            out = (img.astype(np.float32) if out is None else out) + noise[..., None]
+            noise, sign = _noise_window(img.shape, rng)
+            # One pass: image + std * noise, rounded and saturated to uint8 (the numpy
+            # version, four full-image float temporaries, cost 3-4 ms a frame).
+            return np.asarray(
+                cv2.addWeighted(
+                    img if out is None else out,
+                    1.0,
+                    noise,
+                    sign * effects.noise_std,
+                    0.0,
+                    dtype=cv2.CV_8U,
+                ),
+                np.uint8,
+            )
         if out is None:
             return img
         return np.asarray(np.clip(out + 0.5, 0, 255), np.uint8)
-
-    def _noise(self, shape: tuple[int, ...], rng: np.random.Generator) -> NDArray[np.float32]:
-        """Unit Gaussian noise for one frame: a random window into a precomputed bank.
-
-        Drawing 230 k normals per frame cost more than the rest of the render; windows at
-        random offsets of a few larger tiles are as good for a sensor-noise model and
-        still fully determined by ``rng``.
-        """
-        h, w = shape
-        if self._noise_bank is None or self._noise_bank.shape[1:] != (h + 64, w + 64):
-            bank_rng = np.random.default_rng(0x5EED)
-            self._noise_bank = bank_rng.standard_normal((4, h + 64, w + 64), dtype=np.float32)
-        k, dy, dx = (int(v) for v in rng.integers(0, (4, 64, 64)))
-        flip = self._noise_bank[k, dy : dy + h, dx : dx + w]
-        return flip if rng.integers(0, 2) else -flip
 
     def motion_blur_px(
         self,
@@ -702,8 +698,39 @@ class Renderer:
         return du, dv, rot_px
 
 
-def _line_blur(img: NDArray[np.float32], du: float, dv: float) -> NDArray[np.float32]:
-    """Convolve with a line segment of (du, dv) pixels (bilinear splat of its samples)."""
+@functools.lru_cache(maxsize=2)
+def _noise_bank(height_px: int, width_px: int, channels: int) -> NDArray[np.float32]:
+    """Unit Gaussian noise, ``(4, height + 64, width + 64, channels)``, the same value in
+    every channel (grey sensor noise on a colour image): built once per process and
+    image size (about 20 ms, 14 MB for 640x360 BGR) and shared read-only."""
+    grey = np.random.default_rng(0x5EED).standard_normal(
+        (4, height_px + 64, width_px + 64), dtype=np.float32
+    )
+    bank = np.ascontiguousarray(np.repeat(grey[..., None], channels, axis=-1))
+    bank.flags.writeable = False
+    return bank
+
+
+def _noise_window(
+    shape: tuple[int, ...], rng: np.random.Generator
+) -> tuple[NDArray[np.float32], float]:
+    """Unit Gaussian noise for one frame of ``shape`` (h, w, channels), and its sign: a
+    window at a random offset into a tile of the precomputed bank, negated half the time.
+
+    Drawing 230 k normals per frame cost more than the rest of the render; windows at
+    random offsets of a few larger tiles are as good for a sensor-noise model and still
+    fully determined by ``rng``.
+    """
+    h, w = shape[:2]
+    bank = _noise_bank(h, w, shape[2] if len(shape) > 2 else 1)
+    k, dy, dx = (int(v) for v in rng.integers(0, (4, 64, 64)))
+    window = bank[k, dy : dy + h, dx : dx + w]
+    return (window if len(shape) > 2 else window[..., 0]), (1.0 if rng.integers(0, 2) else -1.0)
+
+
+def _line_blur(img: Image | NDArray[np.float32], du: float, dv: float) -> NDArray[np.float32]:
+    """Convolve with a line segment of (du, dv) pixels (bilinear splat of its samples);
+    float32 out (a uint8 image is read as is, not converted first)."""
     length = math.hypot(du, dv)
     n = max(3, math.ceil(length) | 1)
     k = np.zeros((n, n), np.float32)
@@ -723,4 +750,4 @@ def _line_blur(img: NDArray[np.float32], du: float, dv: float) -> NDArray[np.flo
             if 0 <= yy < n and 0 <= xx < n:
                 k[yy, xx] += wt
     k /= k.sum()
-    return np.asarray(cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REPLICATE), np.float32)
+    return np.asarray(cv2.filter2D(img, cv2.CV_32F, k, borderType=cv2.BORDER_REPLICATE), np.float32)
