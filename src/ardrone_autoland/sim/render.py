@@ -3,10 +3,11 @@
 The floor is the world plane z = 0 (world = marker frame, see
 :mod:`ardrone_autoland.geometry`). Every planar layer (the floor texture, each marker with
 its white border) is mapped into the image by the plane-to-image homography
-``K [r1 r2 t]`` and :func:`cv2.warpPerspective`; the picture is drawn ``supersample``
-times larger and averaged down with ``INTER_AREA``, so edges are anti-aliased like a real
-sensor's. Each layer keeps a mip pyramid so a far marker is sampled from a level whose
-resolution matches the screen (no aliasing of the bit pattern).
+``K [r1 r2 t]`` and :func:`cv2.warpPerspective`; the markers are drawn ``supersample``
+times larger, averaged down with ``INTER_AREA`` and laid over the floor by the fraction
+of each pixel they cover, so edges are anti-aliased like a real sensor's. Each layer
+keeps a mip pyramid so a far marker is sampled from a level whose resolution matches the
+screen (no aliasing of the bit pattern).
 
 Pixel centres follow OpenCV: pixel (i, j) is centred at (i, j), so a rendered corner lies
 where :func:`cv2.projectPoints` puts it, to a small fraction of a pixel. Texture pixel
@@ -196,6 +197,8 @@ class _Layer:
     centre_m: tuple[float, float]
     yaw_rad: float
     corners_world: FloatArray = field(repr=False)  # 4x3 outline, for the screen ROI
+    # Per level, an all-255 image of its size: warped like the texture, its coverage.
+    opaque: tuple[Image, ...] = field(default=(), repr=False)
 
     def texture_to_world(self, level: int) -> FloatArray:
         """3x3 map from level-``level`` texel coordinates to world plane (x, y, 1)."""
@@ -285,7 +288,7 @@ def _floor_texture(seed: int, half_size_m: float, px_per_m: float, contrast: flo
 
 
 def _marker_texture(spec: MarkerSpec, px_per_cell: int) -> tuple[Image, float]:
-    """BGR image of the marker with its white border, and its pixels per metre."""
+    """Grey image of the marker with its white border, and its pixels per metre."""
     bits = marker_bits(spec.dictionary, spec.marker_id)
     cells = bits.shape[0]
     ppm = cells * px_per_cell / spec.size_m
@@ -297,12 +300,30 @@ def _marker_texture(spec: MarkerSpec, px_per_cell: int) -> tuple[Image, float]:
     img[border_px : border_px + core.shape[0], border_px : border_px + core.shape[1]] = core
     # Printed black is not pure black, paper not pure white.
     gray = np.where(img > 0, np.uint8(235), np.uint8(25)).astype(np.uint8)
-    return np.asarray(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), np.uint8), ppm
+    return gray, ppm
 
 
-def _overlaps(a: tuple[int, int, int, int] | None, b: tuple[int, int, int, int]) -> bool:
-    """Whether pixel box ``a`` (x0, y0, x1, y1; None = not in view) intersects ``b``."""
-    return a is not None and a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+@functools.lru_cache(maxsize=64)
+def _marker_pyramid(
+    dictionary: str, marker_id: int, size_m: float, white_border_m: float
+) -> tuple[tuple[Image, ...], tuple[Image, ...], float]:
+    """A marker's grey mip pyramid, the matching all-255 (coverage) pyramid and the
+    pixels per metre of level 0: built once per process (a pad has 17 markers) and shared
+    read-only by every renderer."""
+    # 128 px per cell for a 13 cm marker: 7 x 128 = 896 px over 13 cm = 6900 px/m,
+    # enough for 0.3 m at 2x. Smaller markers (a landing pad's ring) need as many
+    # texels per metre, not per cell: a power of two keeps the pyramid exact.
+    need = 128.0 * size_m / 0.13
+    px_per_cell = 16
+    while px_per_cell < need and px_per_cell < 128:
+        px_per_cell *= 2
+    spec = MarkerSpec(marker_id, size_m, dictionary, white_border_m=white_border_m)
+    tex, ppm = _marker_texture(spec, px_per_cell)
+    levels = _pyramid(tex, 8)
+    opaque = tuple(np.full_like(level, 255) for level in levels)
+    for image in (*levels, *opaque):
+        image.flags.writeable = False
+    return levels, opaque, ppm
 
 
 def _translate(dx: float, dy: float) -> FloatArray:
@@ -313,11 +334,12 @@ class Renderer:
     """Renders a :class:`Scene` through ``camera`` (intrinsics of the output stream).
 
     The floor is drawn at the output resolution from a pyramid level matched to the
-    screen (it is low-contrast texture); each marker's screen region is drawn
-    ``supersample`` times larger (floor and markers) and averaged down, which is where
-    anti-aliasing matters. The floor texture is built once per process (0.2-0.4 s, then
-    shared read-only); building a renderer then takes milliseconds, and :meth:`render`
-    a few milliseconds. Not thread-safe: one renderer per thread.
+    screen (it is low-contrast texture); each marker is drawn over its screen box
+    ``supersample`` times larger and averaged down, which is where anti-aliasing
+    matters. The floor texture, the marker pyramids and the noise bank are built once per
+    process (0.2-0.4 s, then shared read-only); building a renderer then takes
+    milliseconds, and :meth:`render` a few milliseconds. Not thread-safe: one renderer
+    per thread.
     """
 
     def __init__(
@@ -362,15 +384,10 @@ class Renderer:
         return _Layer(levels, ppm, -hs, hs, centre, yaw, corners)
 
     def _make_marker(self, spec: MarkerSpec) -> _Layer:
-        # 128 px per cell for a 13 cm marker: 7 x 128 = 896 px over 13 cm = 6900 px/m,
-        # enough for 0.3 m at 2x. Smaller markers (a landing pad's ring) need as many
-        # texels per metre, not per cell: a power of two keeps the pyramid exact.
-        need = 128.0 * spec.size_m / 0.13
-        px_per_cell = 16
-        while px_per_cell < need and px_per_cell < 128:
-            px_per_cell *= 2
-        tex, ppm = _marker_texture(spec, px_per_cell)
-        half_m = (tex.shape[0] / 2.0) / ppm
+        levels, opaque, ppm = _marker_pyramid(
+            spec.dictionary, spec.marker_id, spec.size_m, spec.white_border_m
+        )
+        half_m = (levels[0].shape[0] / 2.0) / ppm
         local = np.array(
             [
                 [-half_m, half_m, 0.0],
@@ -380,7 +397,7 @@ class Renderer:
             ]
         )
         corners = local @ rot_z(spec.yaw_rad).T + np.array([*spec.center_m, 0.0])
-        return _Layer(_pyramid(tex, 8), ppm, -half_m, half_m, spec.center_m, spec.yaw_rad, corners)
+        return _Layer(levels, ppm, -half_m, half_m, spec.center_m, spec.yaw_rad, corners, opaque)
 
     def _make_distortion_maps(self) -> tuple[NDArray[np.float32], NDArray[np.float32]] | None:
         """Maps from each distorted output pixel to the ideal (pinhole) pixel it shows."""
@@ -458,8 +475,9 @@ class Renderer:
             h1 = self._plane_h(self._k1, c, r_wc)
             img = self._warp_floor(h1, (w, h))
             h_big = self._plane_h(self._k_big, c, r_wc)
+            # In the scene's order: a later marker (a pad's nested one) lies on top.
             for layer in self._markers:
-                self._draw_marker_region(img, layer, h1, h_big, c, r_wc)
+                self._draw_marker(img, layer, h_big, c, r_wc)
             self._paint_occluders(img, c, r_wc)
             img = self._apply_horizon(img, c, r_wc)
         if self._distort_maps is not None:
@@ -544,54 +562,53 @@ class Renderer:
             return None
         return x0, y0, x1, y1
 
-    def _draw_marker_region(
-        self,
-        img: Image,
-        layer: _Layer,
-        h1: FloatArray,
-        h_big: FloatArray,
-        c: FloatArray,
-        r_wc: FloatArray,
+    def _draw_marker(
+        self, img: Image, layer: _Layer, h_big: FloatArray, c: FloatArray, r_wc: FloatArray
     ) -> None:
-        """Redraw the marker's screen box supersampled: floor, every marker in it, average."""
+        """Draw a marker over ``img``: its screen box rendered supersampled, averaged down
+        and laid over what is there by the fraction of each pixel the marker covers."""
         roi = self._roi(layer.corners_world, c, r_wc)
         if roi is None:
             return
         x0, y0, x1, y1 = roi
         s = self.supersample
-        size_big = ((x1 - x0) * s, (y1 - y0) * s)
-        hb = _translate(-s * x0, -s * y0) @ h_big
-        # The floor under the marker: the 1x floor upsampled (same pixel-centre convention
-        # as the supersampled grid) costs a quarter of a 2x warp, and the floor is soft
-        # texture; only the marker needs the extra resolution.
-        region = np.asarray(
-            cv2.resize(img[y0:y1, x0:x1], size_big, interpolation=cv2.INTER_LINEAR), np.uint8
-        )
-        for other in self._markers:
-            if other is not layer and not _overlaps(self._roi(other.corners_world, c, r_wc), roi):
-                # Elsewhere in the image: its warp would write nothing here.
-                continue
-            # Magnified, not minified: a minified step lands on the supersampled grid as a
-            # step, and its downsampled position then depends on its phase (edges at yaw 0
-            # moved by up to 0.12 px with the height; a blur after sampling cannot undo it).
-            level = self._level_for(
-                other, h_big, other.corners_world.mean(axis=0)[:2], magnify=True
-            )
-            # Transparent border: only pixels inside the marker texture are written; the
-            # marker's own black/white edges are interpolated inside the texture.
+        size = (x1 - x0, y1 - y0)
+        # Magnified, not minified: a minified step lands on the supersampled grid as a
+        # step, and its downsampled position then depends on its phase (edges at yaw 0
+        # moved by up to 0.12 px with the height; a blur after sampling cannot undo it).
+        level = self._level_for(layer, h_big, layer.corners_world.mean(axis=0)[:2], magnify=True)
+        # Two one-channel warps with a zero border: the marker's grey texture, which
+        # becomes the marker premultiplied by its coverage, and an opaque (255) texture
+        # of the same size, which becomes the coverage itself, interpolated alike; so the
+        # outline is anti-aliased like every inner edge and only the marker is drawn at
+        # the supersampled size. (One four-channel warp of both cost 1.8x the pair; a
+        # transparent colour warp over an upsampled floor 3x.)
+        to_big = _translate(-s * x0, -s * y0) @ h_big @ layer.texture_to_world(level)
+        size_big = (size[0] * s, size[1] * s)
+        planes = [
             cv2.warpPerspective(
-                other.levels[level],
-                hb @ other.texture_to_world(level),
+                texture,
+                to_big,
                 size_big,
-                dst=region,
                 flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_TRANSPARENT,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=0,
             )
+            for texture in (layer.levels[level], layer.opaque[level])
+        ]
         if s > 1:
-            region = np.asarray(
-                cv2.resize(region, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA), np.uint8
-            )
-        img[y0:y1, x0:x1] = region
+            planes = [cv2.resize(p, size, interpolation=cv2.INTER_AREA) for p in planes]
+        premultiplied, coverage = planes
+        # The marker's own grey where it covers a pixel at all (0 where it does not).
+        grey = np.asarray(cv2.divide(premultiplied, coverage, scale=255.0), np.uint8)
+        region = img[y0:y1, x0:x1]  # a view: written in place
+        cv2.copyTo(cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR), cv2.inRange(coverage, 255, 255), region)
+        # Along the outline (a few thousand pixels) the floor shows through by 1 - coverage.
+        edge = np.nonzero(cv2.inRange(coverage, 1, 254))
+        if edge[0].size:
+            alpha = coverage[edge].astype(np.float32)[:, None] * np.float32(1.0 / 255.0)
+            mixed = region[edge] * (np.float32(1.0) - alpha) + grey[edge][:, None] * alpha
+            region[edge] = np.clip(mixed + np.float32(0.5), 0, 255).astype(np.uint8)
 
     def _paint_occluders(self, img: Image, c: FloatArray, r_wc: FloatArray) -> None:
         for x_min, y_min, x_max, y_max in self.scene.occluders_m:
