@@ -239,15 +239,17 @@ def _floor_pyramid(half_size_m: float, px_per_m: float, contrast: float) -> tupl
     return levels
 
 
-def _floor_tint(bgr: tuple[int, int, int]) -> Image:
-    """1x256x3 lookup table from the floor's grey level (128 = mean) to its colour, so the
-    floor is not a grey world; applied after the warp, which then moves one channel."""
+def _floor_tint(bgr: tuple[int, int, int]) -> tuple[Image, Image, Image]:
+    """Per channel (B, G, R), a 256-entry lookup table from the floor's grey level (128 =
+    mean) to its colour, so the floor is not a grey world; applied after the warp, which
+    then moves one channel. (Three one-channel lookups and a merge cost half of one
+    three-channel lookup of the grey image converted to BGR.)"""
     v = np.arange(256, dtype=np.float32) - 128.0
-    chans = [
+    b, g, r = (
         np.clip(base + v * tint, 0, 255).astype(np.uint8)
         for base, tint in zip(bgr, (1.0, 0.95, 0.85), strict=True)
-    ]
-    return np.ascontiguousarray(np.stack(chans, axis=-1)[None, :, :])
+    )
+    return b, g, r
 
 
 def _floor_placement(scene: Scene) -> tuple[tuple[float, float], float]:
@@ -540,9 +542,7 @@ class Renderer:
         )
         # Warping the grey texture and tinting after costs half of warping a colour one;
         # the tint is affine, so the two differ by rounding only (1 grey level).
-        return np.asarray(
-            cv2.LUT(cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), self._floor_lut), np.uint8
-        )
+        return np.asarray(cv2.merge([cv2.LUT(gray, lut) for lut in self._floor_lut]), np.uint8)
 
     def _roi(
         self, corners_world: FloatArray, c: FloatArray, r_wc: FloatArray
