@@ -19,8 +19,9 @@ one core (one OpenCV thread, as the bench's workers), and reports, as medians ov
   were free), and the landing figures, which must not depend on any of this.
 
 ``--against SRC`` (a directory with another version's ``src/``, e.g. from
-``git archive <commit> src | tar -x -C /tmp/old``) runs both versions in child processes,
-alternating, and adds the same-run ratio (this tree / SRC) of every row.
+``git archive <commit> src | tar -x -C /tmp/old``; may be repeated) runs every version in
+child processes, alternating, one column each, and adds the same-run ratio of this tree
+to the first.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ clock: Callable[[], float] = time.process_time
 STAGES: tuple[tuple[str, str, str], ...] = (
     ("render", "ardrone_autoland.sim.render", "Renderer.render"),
     ("  floor warp", "ardrone_autoland.sim.render", "Renderer._warp_floor"),
-    ("  marker region", "ardrone_autoland.sim.render", "Renderer._draw_marker_region"),
+    ("  markers", "ardrone_autoland.sim.render", "Renderer._draw_marker"),
+    ("  markers", "ardrone_autoland.sim.render", "Renderer._draw_marker_region"),  # before
     ("  image effects", "ardrone_autoland.sim.render", "Renderer._effects"),
     ("sensor resolution", "ardrone_autoland.sim.video_out", "sensor_view"),
     ("encode (H.264 + PaVE)", "ardrone_autoland.sim.encoder", "PaveVideoSource.encode"),
@@ -57,7 +59,7 @@ STAGES: tuple[tuple[str, str, str], ...] = (
 )
 # The top-level stages (the indented ones are parts of these); "rest" is the trial
 # minus these.
-TOP = tuple(name for name, _, _ in STAGES if not name.startswith(" "))
+TOP = tuple(dict.fromkeys(name for name, _, _ in STAGES if not name.startswith(" ")))
 
 
 def _instrument(spent: dict[str, float], calls: dict[str, int]) -> None:
@@ -102,8 +104,8 @@ def one_run(trials: int, seed: int) -> dict[str, Any]:
     # The floor texture and other per-process set-up happen once per worker process, as in
     # `autoland bench`: a short first trial outside the timing pays them.
     run_one(dataclasses.replace(spec, max_time_s=1.0), seed + 1000, 0)
-    spent = {name: 0.0 for name, _, _ in STAGES}
-    calls = {name: 0 for name, _, _ in STAGES}
+    spent = dict.fromkeys((name for name, _, _ in STAGES), 0.0)
+    calls = dict.fromkeys((name for name, _, _ in STAGES), 0)
     _instrument(spent, calls)
     cpu = wall = 0.0
     virtual_s = 0.0
@@ -173,50 +175,49 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--against", type=Path, help="another version's tree (with src/)")
+    ap.add_argument(
+        "--against",
+        type=Path,
+        action="append",
+        default=[],
+        help="another version's tree (with src/); may be given several times",
+    )
     ap.add_argument("--json", help="also write the runs to this file")
     ap.add_argument("--one", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.one:
         print(json.dumps(one_run(args.trials, args.seed)))
         return 0
-    here: list[dict[str, Any]] = []
-    there: list[dict[str, Any]] = []
+    trees: list[Path | None] = [*args.against, None]  # None: this tree, last
+    runs: dict[Path | None, list[dict[str, Any]]] = {t: [] for t in trees}
     for _ in range(args.repeats):
-        if args.against is not None:
-            there.append(_child(args.against, args.trials, args.seed))
-        here.append(_child(None, args.trials, args.seed))
-    mine = _median_rows(here)
+        for tree in trees:  # alternating, so slow spells of the machine hit all alike
+            runs[tree].append(_child(tree, args.trials, args.seed))
+    here = runs[None]
     print(
         f"# bench_speed: {args.trials} trials (seed {args.seed}), {here[0]['frames']} frames, "
         f"{here[0]['virtual_s']:.1f} s of flight per run, medians of {args.repeats} runs, "
         "one core (process CPU time)"
     )
-    fig = here[0]["figures"]
-    print(
-        f"# landings: {fig['success']}/{fig['trials']} success, final error cm "
-        f"{fig['final_error_cm']}, landing time s {fig['landing_time_s']}"
-    )
-    if args.against is None:
-        print("| what | median |")
-        print("|---|---:|")
-        for k, v in mine.items():
-            print(f"| {k} | {v:.2f} |")
-    else:
-        theirs = _median_rows(there)
-        other = there[0]["figures"]
+    for tree in trees:
+        fig = runs[tree][0]["figures"]
         print(
-            f"# {args.against}: {other['success']}/{other['trials']} success, final error cm "
-            f"{other['final_error_cm']}, landing time s {other['landing_time_s']}"
+            f"# {tree or 'this tree'}: {fig['success']}/{fig['trials']} success, final error "
+            f"cm {fig['final_error_cm']}, landing time s {fig['landing_time_s']}"
         )
-        print(f"| what | {args.against} | this tree | this / that |")
-        print("|---|---:|---:|---:|")
-        for k, v in mine.items():
-            w = theirs.get(k, float("nan"))
-            ratio = v / w if w else float("nan")
-            print(f"| {k} | {w:.2f} | {v:.2f} | {ratio:.2f} |")
+    medians = [_median_rows(runs[t]) for t in trees]
+    names = [str(t or "this tree") for t in trees]
+    ratio = ["this / first"] if args.against else []
+    print("| what | " + " | ".join(names + ratio) + " |")
+    print("|---|" + "---:|" * (len(names) + len(ratio)))
+    for key in medians[-1]:
+        values = [m.get(key, float("nan")) for m in medians]
+        cells = [f"{v:.2f}" for v in values]
+        if args.against:
+            cells.append(f"{values[-1] / values[0]:.2f}" if values[0] else "n/a")
+        print(f"| {key} | " + " | ".join(cells) + " |")
     if args.json:
-        Path(args.json).write_text(json.dumps({"here": here, "against": there}, indent=1))
+        Path(args.json).write_text(json.dumps({str(t): runs[t] for t in trees}, indent=1))
     return 0
 
 
