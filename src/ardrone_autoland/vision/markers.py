@@ -249,6 +249,13 @@ class MarkerObservation:
         )
 
 
+# The window around the last markers (MarkerDetector's search_window): at least this
+# margin on every side (at 30 fps a drone moving 1 m/s at 1 m shifts its view by ~25 px
+# a frame), and not used when it would cover more than this fraction of the image.
+WINDOW_MARGIN_PX = 32.0
+WINDOW_MAX_FRACTION = 0.7
+
+
 def _macroblock_padded(size_px: int, padded_px: int) -> bool:
     # Either the size itself (a multiple of 16 already) or rounded up to one.
     return padded_px in (size_px, -(-size_px // 16) * 16)
@@ -258,8 +265,18 @@ class MarkerDetector:
     """Detect markers and compute the camera pose over them.
 
     The detector remembers the last accepted rotation per marker to resolve the IPPE
-    ambiguity in the next frame (call :meth:`reset` between unrelated images); apart from
-    that, ``detect`` is a pure function of the image and the attitude.
+    ambiguity in the next frame, and where the markers were (call :meth:`reset` between
+    unrelated images). With ``search_window`` (the default), :meth:`detect` first looks
+    for the markers of the frame before in a window around them (the marker's side on
+    every side, at least ``WINDOW_MARGIN_PX``) and takes that result only if it holds
+    what the whole frame would give: the configured marker (or enough of the pad), or,
+    with any id accepted, every marker of the frame before, each clear of the window's
+    edges; otherwise, and every ``full_frame_every_frames`` frames with any id accepted,
+    the whole frame is searched. Inside the window the thresholding, contours and corners
+    are those of the whole frame, so a marker found there has the corners the whole frame
+    gives it, to the bit; what a window cannot see is a marker of another id appearing
+    elsewhere, which with any id accepted is reported at most ``full_frame_every_frames``
+    frames late (with ``marker_id`` or a pad, other ids are not reported anyway).
     """
 
     def __init__(
@@ -282,6 +299,8 @@ class MarkerDetector:
         fast_threshold_window_px: int = 7,
         ambiguity_ratio: float = 4.0,
         prior_max_age_frames: int = 15,
+        search_window: bool = True,
+        full_frame_every_frames: int = 15,
     ) -> None:
         if marker_size_m <= 0:
             raise ValueError("marker_size_m must be positive")
@@ -369,6 +388,16 @@ class MarkerDetector:
         self._previous: dict[int, tuple[int, FloatArray]] = {}
         self._frame = 0
         self._scaled: dict[tuple[int, int], CameraModel] = {}
+        if full_frame_every_frames < 1:
+            raise ValueError("full_frame_every_frames must be >= 1")
+        self.search_window = search_window
+        self.full_frame_every_frames = full_frame_every_frames
+        # Where the markers of the last detect() call were: (frame, image shape, window,
+        # ids), and the last frame the whole image was searched; frames the window served.
+        self._seen: tuple[int, tuple[int, int], tuple[int, int, int, int], set[int]] | None
+        self._seen = None
+        self._last_full_frame = 0
+        self.window_frames = 0
 
     def corner_noise_for_px(self, size_px: float) -> float:
         """Expected corner error (px, each coordinate) of a marker ``size_px`` wide.
@@ -386,8 +415,10 @@ class MarkerDetector:
         return max(self.corner_noise_px / 5.0, scaled)
 
     def reset(self) -> None:
-        """Forget the previous poses (used only to resolve the planar ambiguity)."""
+        """Forget the previous poses (used to resolve the planar ambiguity) and where the
+        markers were (the next frame is searched whole)."""
         self._previous.clear()
+        self._seen = None
 
     def _prior(self, key: int) -> FloatArray | None:
         seen = self._previous.get(key)
@@ -429,17 +460,30 @@ class MarkerDetector:
         return self._corners(image, camera, pad_only=False)
 
     def _corners(
-        self, image: NDArray[np.uint8], camera: CameraModel | None, *, pad_only: bool
+        self,
+        image: NDArray[np.uint8],
+        camera: CameraModel | None,
+        *,
+        pad_only: bool,
+        window: bool = False,
     ) -> list[tuple[int, FloatArray]]:
         # pad_only: only the markers _detect_pad will use are refined (at 0.5-1.2 m the
         # ring's 14-28 px markers are left out beside the main marker: refining them was
-        # most of a pad frame's time).
+        # most of a pad frame's time). window: detect()'s search near the last markers.
         gray = to_gray(image)
-        best = self._quads(gray, self._aruco_fast) if self._aruco_fast is not None else {}
-        if not self._wanted(best, gray.shape):
-            if self._aruco_fast is not None:
-                self.full_pass_frames += 1
-            best = self._quads(gray, self._aruco)
+        windowed = self._search_window(gray) if window and self.search_window else None
+        if windowed is not None:
+            best = windowed
+            self.window_frames += 1
+        else:
+            self._last_full_frame = self._frame
+            best = self._quads(gray, self._aruco_fast) if self._aruco_fast is not None else {}
+            if not self._wanted(best, gray.shape):
+                if self._aruco_fast is not None:
+                    self.full_pass_frames += 1
+                best = self._quads(gray, self._aruco)
+        if window:
+            self._remember_window(best, gray.shape)
         if pad_only and self.pad is not None:
             pad = self.pad
             ids = [k for k in best if pad.marker(k) is not None]
@@ -467,6 +511,64 @@ class MarkerDetector:
             self.refinement_counts[reason] = self.refinement_counts.get(reason, 0) + 1
             out.append((key, refined[i] if not why[i] else self._subpix(gray, quads[i])))
         return out
+
+    def _search_window(self, gray: NDArray[np.uint8]) -> dict[int, FloatArray] | None:
+        """The markers found in the window around the last ones, if that is what the
+        whole frame would give (see the class docstring); None: search the whole frame."""
+        seen = self._seen
+        if seen is None:
+            return None
+        frame, shape, (x0, y0, x1, y1), ids = seen
+        any_id = self.marker_id is None and self.pad is None
+        if frame != self._frame - 1 or shape != gray.shape[:2]:
+            return None
+        if any_id and self._frame - self._last_full_frame >= self.full_frame_every_frames:
+            return None
+        h, w = shape
+        detector = self._aruco_fast if self._aruco_fast is not None else self._aruco
+        found = self._quads(np.ascontiguousarray(gray[y0:y1, x0:x1]), detector)
+        shift = np.array([x0, y0], dtype=np.float64)
+        clear: dict[int, FloatArray] = {}
+        for key, quad in found.items():
+            q = quad + shift
+            # A quad near an edge of the window that is not the image's own edge may be
+            # cut (or an inner quad of the code): the whole frame decides.
+            gap = max(4.0, 0.25 * polygon_size_px(q))
+            if (
+                (x0 > 0 and q[:, 0].min() - x0 < gap)
+                or (y0 > 0 and q[:, 1].min() - y0 < gap)
+                or (x1 < w and x1 - 1 - q[:, 0].max() < gap)
+                or (y1 < h and y1 - 1 - q[:, 1].max() < gap)
+            ):
+                continue
+            clear[key] = q
+        if any_id:
+            return clear if ids <= set(clear) else None
+        return clear if self._wanted(clear, gray.shape) else None
+
+    def _remember_window(self, found: dict[int, FloatArray], shape: tuple[int, ...]) -> None:
+        """The window for the next frame: around the markers that count, their side (at
+        least WINDOW_MARGIN_PX) on every side; none if it would be most of the image."""
+        if self.pad is not None:
+            keep = [q for k, q in found.items() if self.pad.marker(k) is not None]
+        elif self.marker_id is not None:
+            keep = [found[self.marker_id]] if self.marker_id in found else []
+        else:
+            keep = list(found.values())
+        if not keep:
+            self._seen = None
+            return
+        pts = np.vstack(keep)
+        margin = max(WINDOW_MARGIN_PX, max(polygon_size_px(q) for q in keep))
+        h, w = shape[:2]
+        x0 = max(0, math.floor(float(pts[:, 0].min()) - margin))
+        y0 = max(0, math.floor(float(pts[:, 1].min()) - margin))
+        x1 = min(w, math.ceil(float(pts[:, 0].max()) + margin) + 1)
+        y1 = min(h, math.ceil(float(pts[:, 1].max()) + margin) + 1)
+        if (x1 - x0) * (y1 - y0) > WINDOW_MAX_FRACTION * w * h:
+            self._seen = None  # no cheaper than the whole frame
+            return
+        self._seen = (self._frame, (h, w), (x0, y0, x1, y1), set(found))
 
     def _quads(
         self, gray: NDArray[np.uint8], detector: cv2.aruco.ArucoDetector
@@ -546,7 +648,7 @@ class MarkerDetector:
         """
         self._frame += 1
         camera = self._camera_for(image)
-        found = self._corners(image, camera, pad_only=self.pad is not None)
+        found = self._corners(image, camera, pad_only=self.pad is not None, window=True)
         if self.pad is not None:
             obs = self._detect_pad(found, camera, image.shape, attitude_rad)
             return [] if obs is None else [obs]

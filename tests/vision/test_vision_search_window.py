@@ -1,0 +1,136 @@
+"""MarkerDetector's search near the last markers: the same corners as the whole frame, to
+the bit, on the fake drone's H.264 video; the whole frame where the window cannot be
+trusted (a jump, a new marker elsewhere, after reset)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ardrone_autoland.h264 import H264Decoder
+from ardrone_autoland.protocol.pave import PaveFramer
+from ardrone_autoland.sim.encoder import PaveVideoSource
+from ardrone_autoland.sim.render import (
+    DEFAULT_EFFECTS,
+    MarkerSpec,
+    Renderer,
+    Scene,
+    bottom_camera_rotation_world,
+)
+from ardrone_autoland.vision import MarkerDetector, MarkerObservation, load_camera
+from ardrone_autoland.vision.camera import CameraModel
+
+CAM = CameraModel.ardrone2_bottom()
+
+
+@pytest.fixture(scope="module")
+def descent() -> list[np.ndarray]:
+    """A landing's frames as the ground station gets them: rendered with the camera's
+    effects, H.264 encoded and decoded; 1.5 m down to 0.4 m, drifting and turning."""
+    renderer = Renderer(CAM, Scene())
+    rng = np.random.default_rng(4)
+    source, framer, decoder = PaveVideoSource(), PaveFramer(), H264Decoder()
+    images: list[np.ndarray] = []
+    n = 70
+    for i in range(n):
+        f = i / n
+        c = np.array(
+            [0.25 * (1 - f) * np.cos(3 * f), -0.15 * (1 - f) * np.sin(3 * f), 1.5 - 1.1 * f]
+        )
+        r = bottom_camera_rotation_world(0.3 + 0.4 * f, 0.03 * np.sin(9 * f), 0.03 * np.cos(7 * f))
+        img = renderer.render(c, r, effects=DEFAULT_EFFECTS, velocity_m_s=(0.3, 0.1, -0.2), rng=rng)
+        for frame in framer.feed(b"".join(source.encode(img))):
+            images += decoder.decode(frame)
+    return images
+
+
+def _same(a: list[MarkerObservation], b: list[MarkerObservation]) -> bool:
+    return len(a) == len(b) and all(
+        p.marker_id == q.marker_id
+        and np.array_equal(p.corners_px, q.corners_px)
+        and p.camera_position_m == q.camera_position_m
+        and p.yaw_rad == q.yaw_rad
+        for p, q in zip(a, b, strict=True)
+    )
+
+
+@pytest.mark.parametrize("marker_id", [None, 0])
+def test_window_gives_the_corners_of_the_whole_frame(
+    descent: list[np.ndarray], marker_id: int | None
+) -> None:
+    whole = MarkerDetector(CAM, marker_id=marker_id, search_window=False)
+    windowed = MarkerDetector(CAM, marker_id=marker_id)
+    for i, image in enumerate(descent):
+        attitude = (0.01, -0.02) if i % 2 else None
+        a = whole.detect(image, attitude_rad=attitude)
+        b = windowed.detect(image, attitude_rad=attitude)
+        assert _same(a, b), i
+    assert whole.window_frames == 0
+    # Not vacuous: most frames went through the window (the last ones are too close: the
+    # marker's window would be most of the image).
+    assert windowed.window_frames > len(descent) // 2
+
+
+def _view(scene: Scene, x_m: float) -> np.ndarray:
+    renderer = Renderer(CAM, scene)
+    return renderer.render((x_m, 0.0, 1.2), bottom_camera_rotation_world(0.0))
+
+
+def test_a_marker_that_jumped_is_found_by_the_whole_frame() -> None:
+    det = MarkerDetector(CAM)
+    assert [o.marker_id for o in det.detect(_view(Scene(), 0.35))] == [0]
+    # The camera moved 0.6 m at once: the marker is far outside the window.
+    obs = det.detect(_view(Scene(), -0.25))
+    assert [o.marker_id for o in obs] == [0]
+    assert det.window_frames == 0
+
+
+def test_a_new_marker_elsewhere_is_reported_within_the_refresh() -> None:
+    one = Scene(markers=(MarkerSpec(marker_id=0, center_m=(0.0, 0.0)),))
+    two = Scene(markers=(*one.markers, MarkerSpec(marker_id=5, center_m=(0.55, 0.15))))
+    first, both = _view(one, 0.25), _view(two, 0.25)
+    det = MarkerDetector(CAM, full_frame_every_frames=5)
+    assert [o.marker_id for o in det.detect(first)] == [0]
+    seen = [sorted(o.marker_id for o in det.detect(both)) for _ in range(5)]
+    # The window around marker 0 does not see marker 5; the whole frame, at the latest
+    # every full_frame_every_frames frames, does.
+    assert seen[0] == [0]
+    assert [0, 5] in seen
+    assert det.window_frames >= 1
+    # Without the window, at once; with a marker id, only that marker is ever reported.
+    assert sorted(o.marker_id for o in MarkerDetector(CAM, search_window=False).detect(both)) == [
+        0,
+        5,
+    ]
+    with pytest.raises(ValueError, match="full_frame_every_frames"):
+        MarkerDetector(CAM, full_frame_every_frames=0)
+
+
+def test_reset_forgets_the_window(descent: list[np.ndarray]) -> None:
+    det = MarkerDetector(CAM)
+    det.detect(descent[0])
+    det.detect(descent[1])
+    assert det.window_frames == 1
+    det.reset()
+    det.detect(descent[2])
+    assert det.window_frames == 1
+
+
+def test_real_photos_give_the_same_markers_twice(fixtures_dir: Path) -> None:
+    real = fixtures_dir / "real-aruco"
+    cam = load_camera(real / "tutorial_camera_charuco.yml")
+    for name in ("img_00.jpg", "img_01.jpg"):
+        read = cv2.imread(str(real / name))
+        assert read is not None
+        img = np.asarray(read, np.uint8)
+        whole = MarkerDetector(
+            cam, marker_size_m=0.02, dictionary="DICT_6X6_250", search_window=False
+        )
+        windowed = MarkerDetector(cam, marker_size_m=0.02, dictionary="DICT_6X6_250")
+        for _ in range(2):
+            a, b = whole.detect(img), windowed.detect(img)
+            assert len(a) == 17
+            assert _same(a, b)
