@@ -22,6 +22,7 @@ from ardrone_autoland.sim.render import (
 )
 from ardrone_autoland.vision import MarkerDetector, MarkerObservation, load_camera
 from ardrone_autoland.vision.camera import CameraModel
+from ardrone_autoland.vision.markers import CornerRefinement
 
 CAM = CameraModel.ardrone2_bottom()
 
@@ -47,7 +48,14 @@ def descent() -> list[np.ndarray]:
     return images
 
 
-def _same(a: list[MarkerObservation], b: list[MarkerObservation]) -> bool:
+def _same(a: list[MarkerObservation], b: list[MarkerObservation], corners_px: float = 0.0) -> bool:
+    """The same markers; corners and poses identical (or corners within ``corners_px``)."""
+    if corners_px > 0.0:
+        return len(a) == len(b) and all(
+            p.marker_id == q.marker_id
+            and float(np.max(np.abs(p.corners_px - q.corners_px))) <= corners_px
+            for p, q in zip(a, b, strict=True)
+        )
     return len(a) == len(b) and all(
         p.marker_id == q.marker_id
         and np.array_equal(p.corners_px, q.corners_px)
@@ -57,17 +65,23 @@ def _same(a: list[MarkerObservation], b: list[MarkerObservation]) -> bool:
     )
 
 
-@pytest.mark.parametrize("marker_id", [None, 0])
+@pytest.mark.parametrize(
+    ("marker_id", "refinement"), [(None, "edges"), (0, "edges"), (None, "subpix")]
+)
 def test_window_gives_the_corners_of_the_whole_frame(
-    descent: list[np.ndarray], marker_id: int | None
+    descent: list[np.ndarray], marker_id: int | None, refinement: CornerRefinement
 ) -> None:
-    whole = MarkerDetector(CAM, marker_id=marker_id, search_window=False)
-    windowed = MarkerDetector(CAM, marker_id=marker_id)
+    whole = MarkerDetector(
+        CAM, marker_id=marker_id, corner_refinement=refinement, search_window=False
+    )
+    windowed = MarkerDetector(CAM, marker_id=marker_id, corner_refinement=refinement)
     for i, image in enumerate(descent):
         attitude = (0.01, -0.02) if i % 2 else None
         a = whole.detect(image, attitude_rad=attitude)
         b = windowed.detect(image, attitude_rad=attitude)
-        assert _same(a, b), i
+        # ArUco's own sub-pixel step works in float32 at the window's coordinates: the
+        # corners agree to its rounding; the edge fit (the default) is the same to the bit.
+        assert _same(a, b, 1e-4 if refinement == "subpix" else 0.0), i
     assert whole.window_frames == 0
     # Not vacuous: most frames went through the window (the last ones are too close: the
     # marker's window would be most of the image).

@@ -274,9 +274,11 @@ class MarkerDetector:
     edges; otherwise, and every ``full_frame_every_frames`` frames with any id accepted,
     the whole frame is searched. Inside the window the thresholding, contours and corners
     are those of the whole frame, so a marker found there has the corners the whole frame
-    gives it, to the bit; what a window cannot see is a marker of another id appearing
-    elsewhere, which with any id accepted is reported at most ``full_frame_every_frames``
-    frames late (with ``marker_id`` or a pad, other ids are not reported anyway).
+    gives it, to the bit (with ``corner_refinement="subpix"``, to the float32 rounding of
+    ArUco's sub-pixel step at the window's coordinates, 1e-5 px); what a window cannot
+    see is a marker of another id appearing elsewhere, which with any id accepted is
+    reported at most ``full_frame_every_frames`` frames late (with ``marker_id`` or a pad,
+    other ids are not reported anyway).
     """
 
     def __init__(
@@ -526,6 +528,10 @@ class MarkerDetector:
             return None
         h, w = shape
         detector = self._aruco_fast if self._aruco_fast is not None else self._aruco
+        # Thresholding near the window's edges differs from the whole frame's within half
+        # the largest threshold window; a quad that far in sees the same pixels.
+        params = detector.getDetectorParameters()
+        reach = max(4.0, params.adaptiveThreshWinSizeMax / 2.0 + 2.0)
         found = self._quads(np.ascontiguousarray(gray[y0:y1, x0:x1]), detector)
         shift = np.array([x0, y0], dtype=np.float64)
         clear: dict[int, FloatArray] = {}
@@ -533,7 +539,7 @@ class MarkerDetector:
             q = quad + shift
             # A quad near an edge of the window that is not the image's own edge may be
             # cut (or an inner quad of the code): the whole frame decides.
-            gap = max(4.0, 0.25 * polygon_size_px(q))
+            gap = max(reach, 0.25 * polygon_size_px(q))
             if (
                 (x0 > 0 and q[:, 0].min() - x0 < gap)
                 or (y0 > 0 and q[:, 1].min() - y0 < gap)
