@@ -267,7 +267,7 @@ class MarkerDetector:
     The detector remembers the last accepted rotation per marker to resolve the IPPE
     ambiguity in the next frame, and where the markers were (call :meth:`reset` between
     unrelated images). With ``search_window`` (the default), :meth:`detect` first looks
-    for the markers of the frame before in a window around them (the marker's side on
+    for the markers of the frame before in a window around them (half the marker's side on
     every side, at least ``WINDOW_MARGIN_PX``) and takes that result only if it holds
     what the whole frame would give: the configured marker (or enough of the pad), or,
     with any id accepted, every marker of the frame before, each clear of the window's
@@ -553,7 +553,7 @@ class MarkerDetector:
         return clear if self._wanted(clear, gray.shape) else None
 
     def _remember_window(self, found: dict[int, FloatArray], shape: tuple[int, ...]) -> None:
-        """The window for the next frame: around the markers that count, their side (at
+        """The window for the next frame: around the markers that count, half their side (at
         least WINDOW_MARGIN_PX) on every side; none if it would be most of the image."""
         if self.pad is not None:
             keep = [q for k, q in found.items() if self.pad.marker(k) is not None]
@@ -565,7 +565,7 @@ class MarkerDetector:
             self._seen = None
             return
         pts = np.vstack(keep)
-        margin = max(WINDOW_MARGIN_PX, max(polygon_size_px(q) for q in keep))
+        margin = max(WINDOW_MARGIN_PX, 0.5 * max(polygon_size_px(q) for q in keep))
         h, w = shape[:2]
         x0 = max(0, math.floor(float(pts[:, 0].min()) - margin))
         y0 = max(0, math.floor(float(pts[:, 1].min()) - margin))
