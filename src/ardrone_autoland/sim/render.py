@@ -582,7 +582,7 @@ class Renderer:
         # of the same size, which becomes the coverage itself, interpolated alike; so the
         # outline is anti-aliased like every inner edge and only the marker is drawn at
         # the supersampled size. (One four-channel warp of both cost 1.8x the pair; a
-        # transparent colour warp over an upsampled floor 3x.)
+        # transparent colour warp over an upsampled floor about 2x.)
         to_big = _translate(-s * x0, -s * y0) @ h_big @ layer.texture_to_world(level)
         size_big = (size[0] * s, size[1] * s)
         planes = [
