@@ -209,6 +209,16 @@ class VisionConfig:
     prior_max_age_frames: int = setting(
         15, "The previous pose of a marker resolves the planar ambiguity for this many frames."
     )
+    search_window: bool = setting(
+        True,
+        "Look for the last frame's markers near where they were first (the same corners as\n"
+        "the whole frame; the whole frame when they are not all found there).",
+    )
+    full_frame_every_frames: int = setting(
+        15,
+        "With marker_id -1, search the whole frame at least this often (a marker of\n"
+        "another id appearing elsewhere is reported at most this many frames late).",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -423,6 +433,7 @@ _RULES_BY_NAME: dict[str, _Check] = {
     "min_quality": _fraction,
     "pad_accuracy_m": _positive,
     "corner_refinement_win_px": _positive,
+    "full_frame_every_frames": _positive,
     "max_reprojection_error_px": _positive,
     "reject_reprojection_error_px": _positive,
     "corner_noise_cell_px": _positive,

@@ -75,6 +75,7 @@ BAD_VALUES: list[tuple[str, str]] = [
     ("[vision]\nreject_reprojection_error_px = 1.0\n", "vision.reject_reprojection_error_px"),
     ("[vision]\nmin_size_px = -1\n", "vision.min_size_px"),
     ("[vision]\ncorner_refinement = 'magic'\n", "vision.corner_refinement"),
+    ("[vision]\nfull_frame_every_frames = 0\n", "vision.full_frame_every_frames"),
 ]
 
 
