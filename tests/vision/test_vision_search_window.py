@@ -20,9 +20,10 @@ from ardrone_autoland.sim.render import (
     Scene,
     bottom_camera_rotation_world,
 )
+from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.vision import MarkerDetector, MarkerObservation, load_camera
 from ardrone_autoland.vision.camera import CameraModel
-from ardrone_autoland.vision.markers import CornerRefinement
+from ardrone_autoland.vision.markers import CornerRefinement, LandingPad
 
 CAM = CameraModel.ardrone2_bottom()
 
@@ -148,3 +149,23 @@ def test_real_photos_give_the_same_markers_twice(fixtures_dir: Path) -> None:
             a, b = whole.detect(img), windowed.detect(img)
             assert len(a) == 17
             assert _same(a, b)
+
+
+def test_window_with_a_landing_pad_gives_the_whole_frames_pose() -> None:
+    scenario = Scenario(landing_pad=True)
+    renderer = Renderer(CAM, scenario.scene())
+    pad = LandingPad.default(main_id=scenario.scene().markers[0].marker_id)
+    rng = np.random.default_rng(1)
+    whole = MarkerDetector(CAM, marker_id=pad.main.marker_id, pad=pad, search_window=False)
+    windowed = MarkerDetector(CAM, marker_id=pad.main.marker_id, pad=pad)
+    n = 40
+    for i in range(n):
+        f = i / n
+        c = np.array([0.15 * (1 - f), -0.1 * (1 - f), 1.2 - 0.9 * f])
+        r = bottom_camera_rotation_world(0.3 + 0.4 * f, 0.02 * np.sin(9 * f), 0.0)
+        image = renderer.render(c, r, effects=DEFAULT_EFFECTS, rng=rng)
+        a = whole.detect(image, attitude_rad=(0.01, 0.0))
+        b = windowed.detect(image, attitude_rad=(0.01, 0.0))
+        assert _same(a, b), i
+        assert [o.marker_ids for o in a] == [o.marker_ids for o in b]
+    assert windowed.window_frames > n // 3
