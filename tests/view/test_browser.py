@@ -153,11 +153,15 @@ def test_land_now_lands_the_drone_through_the_ctrl_c_path(browser: Any, tmp_path
     try:
         page.goto(url)
         page.wait_for_selector('#video[data-marker-drawn="1"]', timeout=60_000)
-        page.wait_for_function("() => Number(document.getElementById('num-h').textContent) > 0.7")
+        # Generous timeouts: under load (2 shared cores) the take-off alone can take 30 s.
+        page.wait_for_function(
+            "() => Number(document.getElementById('num-h').textContent) > 0.7", timeout=90_000
+        )
         height_at_press = float(page.inner_text("#num-h"))
         page.click("#land-now")
         page.wait_for_function(
-            "() => document.getElementById('outcome').textContent.startsWith('sent: land')"
+            "() => document.getElementById('outcome').textContent.startsWith('sent: land')",
+            timeout=60_000,
         )
     finally:
         code = proc.wait(timeout_s=60.0)
