@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import TypeVar
 
 import numpy as np
 
@@ -38,14 +37,13 @@ from ardrone_autoland.estimation.kalman import (
     update_velocity,
     update_vision,
 )
+from ardrone_autoland.estimation.window import recent
 from ardrone_autoland.geometry import (
     body_velocity_to_world,
     world_to_heading,
     wrap_angle,
     yaw_from_psi,
 )
-
-_T = TypeVar("_T", bound=tuple[float, ...])
 
 
 @dataclass(frozen=True, slots=True)
@@ -311,7 +309,7 @@ def fuse_navdata(
         v = world_velocity(reading, est.yaw_offset_rad)
         yaw = yaw_from_psi(reading.psi_rad, est.yaw_offset_rad)
         keep_s = params.flow_bias_window_s + params.history_s
-        velocities = _recent(
+        velocities = recent(
             (*velocities, (reading.time_s, float(v[0]), float(v[1]), yaw)), reading.time_s, keep_s
         )
     new = replace(
@@ -324,13 +322,6 @@ def fuse_navdata(
         bias_velocities=velocities,
     )
     return _prune(new, params)
-
-
-def _recent(items: tuple[_T, ...], now_s: float, span_s: float) -> tuple[_T, ...]:
-    start = 0
-    while start < len(items) and items[start][0] < now_s - span_s:
-        start += 1
-    return items[start:]
 
 
 def _measure_flow_bias(est: EstimatorState, params: EstimatorParams) -> EstimatorState:

@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ardrone_autoland.estimation.window import recent
+
 
 @dataclass(frozen=True, slots=True)
 class LatencyParams:
@@ -67,7 +69,7 @@ class LatencyEstimate:
 def add_fix(
     samples: LatencySamples, received_s: float, x_m: float, y_m: float, params: LatencyParams
 ) -> LatencySamples:
-    fixes = (*_recent(samples.fixes, received_s, params.window_s), (received_s, x_m, y_m))
+    fixes = (*recent(samples.fixes, received_s, params.window_s), (received_s, x_m, y_m))
     return LatencySamples(fixes, samples.velocities)
 
 
@@ -76,17 +78,8 @@ def add_velocity(
 ) -> LatencySamples:
     # Navdata must reach back past the oldest fix's capture: keep the latency bound more.
     keep_s = params.window_s + params.max_latency_s + 0.1
-    velocities = (*_recent(samples.velocities, time_s, keep_s), (time_s, vx_m_s, vy_m_s))
+    velocities = (*recent(samples.velocities, time_s, keep_s), (time_s, vx_m_s, vy_m_s))
     return LatencySamples(samples.fixes, velocities)
-
-
-def _recent(
-    items: tuple[tuple[float, float, float], ...], now_s: float, span_s: float
-) -> tuple[tuple[float, float, float], ...]:
-    start = 0
-    while start < len(items) and items[start][0] < now_s - span_s:
-        start += 1
-    return items[start:]
 
 
 def estimate_latency(

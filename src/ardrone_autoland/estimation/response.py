@@ -24,9 +24,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
+
+from ardrone_autoland.estimation.window import recent
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +73,7 @@ def add_command(
     params: ResponseParams,
 ) -> ResponseSamples:
     keep_s = params.window_s + params.max_latency_s + 1.0
-    commands = _recent(samples.commands, time_s, keep_s)
+    commands = recent(samples.commands, time_s, keep_s)
     return ResponseSamples(
         (*commands, (time_s, roll, pitch, 1.0 if progressive else 0.0)), samples.attitudes
     )
@@ -85,15 +86,8 @@ def add_attitude(
     theta_rad: float,
     params: ResponseParams,
 ) -> ResponseSamples:
-    attitudes = _recent(samples.attitudes, time_s, params.window_s)
+    attitudes = recent(samples.attitudes, time_s, params.window_s)
     return ResponseSamples(samples.commands, (*attitudes, (time_s, phi_rad, theta_rad)))
-
-
-def _recent(items: tuple[tuple[float, ...], ...], now_s: float, span_s: float) -> tuple[Any, ...]:
-    start = 0
-    while start < len(items) and items[start][0] < now_s - span_s:
-        start += 1
-    return items[start:]
 
 
 def _lagged(u: np.ndarray, dt_s: float, tau_s: float) -> np.ndarray:
