@@ -437,6 +437,15 @@ _RULES_BY_NAME: dict[str, _Check] = {
     "sonar_weight": _fraction,
     "yaw_offset_gain": _fraction,
     "max_innovation_m": _positive,
+    "sonar_jump_m": _positive,
+    "flow_bias_gain": _fraction,
+    "flow_bias_min_fixes": _positive,
+    "flow_bias_max_speed_m_s": _positive,
+    "flow_bias_limit_m_s": _non_negative,
+    # 0 turns the latency limit off; a negative margin would flip the velocity gains.
+    "gain_margin": _non_negative,
+    # Negative would cut the motors above the touchdown height.
+    "ground_cut_margin_m": _non_negative,
     "min_quality": _fraction,
     "pad_accuracy_m": _positive,
     "corner_refinement_win_px": _positive,
@@ -481,6 +490,7 @@ _POSITIVE_KEYS = (
     "controller.slicing.max_slot_s",
     "controller.slicing.max_halt_s",
     "estimator.history_s",
+    "estimator.flow_bias_window_s",
 )
 # Heights and distances of the controller: positive ones checked above, all bounded.
 _BOUNDED_SUFFIXES = ("_m",)
