@@ -733,6 +733,14 @@ class GroundStation:
         gain = 0.5 * (abs(estimate.gain_rad[0]) + abs(estimate.gain_rad[1]))
         response = LoopResponse(estimate.latency_s, estimate.time_constant_s, gain)
         self.pilot = pilot_mod.observe_response(self.pilot, response)
+        # What the pilot was told, exactly, so that a replay tells it the same.
+        self._record(
+            "response",
+            now_s,
+            latency_s=response.latency_s,
+            time_constant_s=response.time_constant_s,
+            tilt_gain_rad=response.tilt_gain_rad,
+        )
         if previous is None or abs(previous.latency_s - estimate.latency_s) >= 0.02:
             self._event(
                 "command_latency_measured",

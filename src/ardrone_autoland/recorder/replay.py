@@ -72,6 +72,7 @@ def replay_flight(
     """
     from ardrone_autoland.config import config_from_dict
     from ardrone_autoland.control import pilot as pilot_mod
+    from ardrone_autoland.control.types import LoopResponse
     from ardrone_autoland.estimation import NavReading
     from ardrone_autoland.mission import pilot_config_from
     from ardrone_autoland.vision import MarkerObservation
@@ -121,6 +122,13 @@ def replay_flight(
                 pilot = pilot_mod.observe_marker(
                     pilot, observation, float(record["capture_s"]), pilot_config
                 )
+            elif kind == "response":
+                response = LoopResponse(
+                    float(record["latency_s"]),
+                    float(record["time_constant_s"]),
+                    float(record["tilt_gain_rad"]),
+                )
+                pilot = pilot_mod.observe_response(pilot, response)
             elif kind == "tick":
                 ticks += 1
                 command, pilot = tick(pilot, t_s, pilot_config)
