@@ -6,33 +6,17 @@ from __future__ import annotations
 
 import pytest
 
-from ardrone_autoland.bench import (
-    TrialConfig,
-    believed_target_m,
-    run_trial,
-    trial_position_error,
-    trial_scenario,
-)
-from ardrone_autoland.bench.world import config_for_scenario
-from ardrone_autoland.config import config_from_dict
+from ardrone_autoland.bench import TrialResult, run_trial
+from ardrone_autoland.bench.runner import BenchSpec, trial_setup
 from ardrone_autoland.sim.dynamics import DynamicsParams
 from ardrone_autoland.sim.scenario import Scenario
 from ardrone_autoland.sim.sensors import SensorParams
 
 
-def _fly(scenario: Scenario, seed: int, **mission: object):  # type: ignore[no-untyped-def]
-    scenario = trial_scenario(scenario, seed)
-    target = believed_target_m(scenario, trial_position_error(seed))
-    landing = config_from_dict(
-        {
-            "mission": {
-                "target_m": list(target),
-                "video_latency_s": scenario.video_latency_s,
-                **mission,
-            }
-        }
-    )
-    return run_trial(scenario, TrialConfig(landing=config_for_scenario(landing, scenario)))
+def _fly(scenario: Scenario, seed: int, **mission: object) -> TrialResult:
+    """Trial 0 of `autoland bench --seed SEED` over ``scenario``, with ``[mission]`` extras."""
+    spec = BenchSpec(base=scenario, landing={"mission": mission} if mission else {})
+    return run_trial(*trial_setup(spec, seed, 0))
 
 
 @pytest.mark.slow
