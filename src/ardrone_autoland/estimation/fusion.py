@@ -237,12 +237,18 @@ def _apply_reading(
     return update_navdata(k, alt, v, params.kalman), alt
 
 
-def _previous_altitude(est: EstimatorState, index: int) -> float | None:
-    """The raw altitude of the latest navdata reading before history position ``index``."""
+def _reading_before(est: EstimatorState, index: int) -> NavReading | None:
+    """The latest navdata reading in the history before position ``index``."""
     for ev in reversed(est.history[:index]):
         if ev.reading is not None:
-            return ev.reading.altitude_m
-    return est.base_reading_altitude_m
+            return ev.reading
+    return None
+
+
+def _previous_altitude(est: EstimatorState, index: int) -> float | None:
+    """The raw altitude of the latest navdata reading before history position ``index``."""
+    reading = _reading_before(est, index)
+    return est.base_reading_altitude_m if reading is None else reading.altitude_m
 
 
 def _apply_fix(
@@ -411,9 +417,9 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
 
 def _psi_at(est: EstimatorState, index: int) -> float | None:
     """The heading of the latest navdata reading before history position ``index``."""
-    for ev in reversed(est.history[:index]):
-        if ev.reading is not None:
-            return ev.reading.psi_rad
+    reading = _reading_before(est, index)
+    if reading is not None:
+        return reading.psi_rad
     if est.last_reading is not None and not est.history:
         return est.last_reading.psi_rad
     for ev in est.history[index:]:  # nothing earlier in the buffer: the nearest later one
