@@ -15,6 +15,7 @@ window.__view = stats;
 
 const series = { estimate: [], vision: [], sonar: [] };
 let cursorT = null; // replay: the time shown; live: null (the newest)
+let commandAnswer = ""; // "sent: land" or "refused: ...", shown until the flight ends
 
 function fmt(v, scale, digits) {
   return v === null || v === undefined || !isFinite(v) ? "–" : (v * scale).toFixed(digits);
@@ -56,7 +57,9 @@ function showSnapshot(s) {
     const cm = final.distance_m === null || final.distance_m === undefined ? "" : `, ${fmt(final.distance_m, 100, 1)} cm from the centre`;
     outcome = `flight over: ${final.outcome}${final.reason ? ` (${final.reason})` : ""}${cm}`;
   }
-  setText("outcome", outcome);
+  // The answer to a button press stays until the flight has an outcome of its own: the
+  // next status (several a second) used to blank it at once.
+  setText("outcome", outcome || commandAnswer);
 }
 
 // ---------------------------------------------------------------- camera + overlays
@@ -307,7 +310,8 @@ async function command(body) {
     headers: { "Content-Type": "application/json", "X-Autoland-Token": CFG.token },
     body: JSON.stringify(body),
   });
-  setText("outcome", res.ok ? `sent: ${body.action}` : `refused: ${await res.text()}`);
+  commandAnswer = res.ok ? `sent: ${body.action}` : `refused: ${await res.text()}`;
+  setText("outcome", commandAnswer);
 }
 
 // ---------------------------------------------------------------- replay
