@@ -22,8 +22,18 @@ STRATEGIES: tuple[str, ...] = ("slicing", "pid")
 # APPROACH's position PID: outputs a velocity set-point in m/s for the velocity loop.
 APPROACH_PID = PidConfig(kp=0.8, ki=0.0, kd=0.0, output_limit=0.5)
 # The "pid" strategy's position PID: PCMD tilt per metre (eqs. 20-21), derivative on the
-# filtered velocity. Tuned like a hand-tuned PID would be: brisk, lightly damped.
-XY_PID = PidConfig(kp=0.5, ki=0.05, kd=0.25, output_limit=0.35, integral_limit=0.3)
+# filtered velocity. Tuned like a hand-tuned PID would be: brisk, lightly damped. These
+# gains and the integral clamp are ours (the paper's are not in the text we have). The
+# clamp lets the integral reach ki * 2.0 = 0.1 of PCMD (0.02 rad): a trim error of up to
+# 3x the nominal (the envelope's 0.012 rad std). At 0.3 it reached 0.015, and over the
+# envelope the PID timed out in CENTER, 9-17 cm off (seed 4242: 14/20 with 4 timeouts;
+# 17/20 and none with 2.0).
+XY_PID = PidConfig(kp=0.5, ki=0.05, kd=0.25, output_limit=0.35, integral_limit=2.0)
+# The landing's yaw PID: the paper's kp 0.5 (YAW_PID) turns at 0.9 rad/s per rad of error
+# and spent 1.5-2.5 s of every landing in ALIGN (seed 4242, 20 trials: 9.9 s mean landing);
+# kp 1.0 lands 0.7 s sooner on the same trials, and its loop (1.75 rad/s per rad through
+# the yaw-rate lag) keeps about 45 deg of phase margin at 300 ms command latency.
+LANDING_YAW_PID = replace(YAW_PID, kp=1.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,7 +74,7 @@ class ControllerConfig:
     # hold's velocity loop uses this gain instead of velocity_kp (stiffer from the start
     # rings with the command latency in still air).
     hold_velocity_kp: float = 1.6
-    yaw_pid: PidConfig = YAW_PID
+    yaw_pid: PidConfig = LANDING_YAW_PID
     altitude_pid: PidConfig = ALTITUDE_PID
     # The paper descends towards z = 0, which slows down to a crawl near the floor; aiming
     # below it keeps the PID (and its gains) but arrives in about half the time.
