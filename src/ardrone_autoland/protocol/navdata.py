@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import struct
+import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from enum import IntEnum, IntFlag
@@ -35,7 +36,7 @@ from types import MappingProxyType
 from typing import Any, ClassVar, TypeVar
 
 from ardrone_autoland.errors import NavdataError
-from ardrone_autoland.protocol._slots import slots_constructor
+from ardrone_autoland.protocol._slots import slots_function
 
 __all__ = [
     "BOOTSTRAP_SIZE",
@@ -243,6 +244,8 @@ class _Codec:
     size: int  # payload bytes, without the 4-byte prefix
     parse: Callable[[bytes], NavdataOption | None]  # None: not typeable, keep raw
     build: Callable[[Any], bytes]
+    # The same decode, read in place: (packet, payload offset) -> value or None.
+    parse_from: Callable[[bytes, int], NavdataOption | None]
 
 
 _CODECS: dict[int, _Codec] = {}
@@ -289,7 +292,7 @@ def _layout(
             plan.append((i, i + n, row, scales.get(name, 0.0), code not in "fd"))
             i += n
 
-        parse = _compile_parse(cls, st, plan)
+        parse, parse_from = _compile_parse(cls, st, plan)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
@@ -307,7 +310,7 @@ def _layout(
         cls.TAG = tag
         cls.LAYOUT = layout
         cls.SI_SCALES = MappingProxyType(scales)
-        _register(_Codec(cls, st.size, parse, build))
+        _register(_Codec(cls, st.size, parse, build, parse_from))
         return cls
 
     return wrap
@@ -315,15 +318,17 @@ def _layout(
 
 def _compile_parse(
     cls: type[_T], st: struct.Struct, plan: list[tuple[int, int, int, float, bool]]
-) -> Callable[[bytes], NavdataOption]:
-    """One straight-line parse function for a layout: unpack, scale, build the value.
+) -> tuple[Callable[[bytes], NavdataOption], Callable[[bytes, int], NavdataOption]]:
+    """Straight-line parse functions for a layout: unpack, scale, build the value.
+    ``parse(payload)`` takes the block's exact payload, ``parse_from(data, offset)`` reads
+    it in place from the packet (no slice).
 
     Each field's expression is the one the table-driven loop used, written out: a scaled
     scalar keeps its wire value when the product is not finite (``x - x == 0`` is False
     just for inf and NaN), a scaled tuple keeps each element whose wire value is not
     finite, so every value and NaN payload is as before.
     """
-    env: dict[str, Any] = {"_unpack": st.unpack, "_make": slots_constructor(cls)}
+    env: dict[str, Any] = {"_unpack": st.unpack, "_unpack_from": st.unpack_from}
     exprs = []
     for i, (a, b, row, k, _) in enumerate(plan):
         if k:
@@ -340,14 +345,9 @@ def _compile_parse(
                 exprs.append(f"f[{a}:{b}]")
         else:
             exprs.append("(" + "".join(f"f[{j}:{j + row}], " for j in range(a, b, row)) + ")")
-    src = (
-        "def parse(payload):\n    f = _unpack(payload)\n    return _make(\n"
-        + "".join(f"        {e},\n" for e in exprs)
-        + "    )\n"
-    )
-    exec(src, env)  # generated from the layout table above
-    parse: Callable[[bytes], NavdataOption] = env["parse"]
-    return parse
+    parse = slots_function(cls, "payload", ["f = _unpack(payload)"], exprs, env)
+    parse_from = slots_function(cls, "data, offset", ["f = _unpack_from(data, offset)"], exprs, env)
+    return parse, parse_from
 
 
 def _to_wire(si: float, scale: float, integer: bool) -> float:
@@ -1049,30 +1049,28 @@ _TIME_US_BITS = 21
 _TIME_US_MASK = (1 << _TIME_US_BITS) - 1
 
 
-def _parse_demo(payload: bytes) -> NavdataOption:
-    v = _DEMO.unpack(payload)
-    major, minor = v[0] >> 16, v[0] & 0xFFFF
-    ctrl_state: CtrlState | int = _CTRL_STATES.get(major, major)
-    return _make_demo(
-        ctrl_state,
-        minor,
-        v[1],
-        # theta/phi/psi are float millidegrees, altitude int mm, velocities float mm/s.
-        math.radians(v[2] / 1000.0),
-        math.radians(v[3] / 1000.0),
-        math.radians(v[4] / 1000.0),
-        v[5] / 1000.0,
-        v[6] / 1000.0,
-        v[7] / 1000.0,
-        v[8] / 1000.0,
-        v[9],
-        v[10:19],
-        v[19:22],
-        v[22],
-        v[23],
-        v[24:33],
-        v[33:36],
-    )
+# Demo's fields from the unpacked tuple v: ctrl_state's high 16 bits are the major state
+# (a CtrlState when known), theta/phi/psi are float millidegrees, altitude int mm,
+# velocities float mm/s.
+_DEMO_VALUES = [
+    "_states.get(v[0] >> 16, v[0] >> 16)",
+    "v[0] & 0xFFFF",
+    "v[1]",
+    "_radians(v[2] / 1000.0)",
+    "_radians(v[3] / 1000.0)",
+    "_radians(v[4] / 1000.0)",
+    "v[5] / 1000.0",
+    "v[6] / 1000.0",
+    "v[7] / 1000.0",
+    "v[8] / 1000.0",
+    "v[9]",
+    "v[10:19]",
+    "v[19:22]",
+    "v[22]",
+    "v[23]",
+    "v[24:33]",
+    "v[33:36]",
+]
 
 
 def _build_demo(d: Demo) -> bytes:
@@ -1100,6 +1098,15 @@ def _build_demo(d: Demo) -> bytes:
 
 def _parse_time(payload: bytes) -> NavdataOption | None:
     (raw,) = _TIME.unpack(payload)
+    return _time_value(raw)
+
+
+def _parse_time_from(data: bytes, offset: int) -> NavdataOption | None:
+    (raw,) = _TIME.unpack_from(data, offset)
+    return _time_value(raw)
+
+
+def _time_value(raw: int) -> NavdataOption | None:
     seconds, micros = raw >> _TIME_US_BITS, raw & _TIME_US_MASK
     if micros >= 1_000_000:
         # 21 bits can hold up to 2.1 s of microseconds; such a value has no unique float
@@ -1121,10 +1128,19 @@ def _build_time(t: Time) -> bytes:
 
 
 _CTRL_STATES: dict[int, CtrlState] = {int(s): s for s in CtrlState}
-_make_demo = slots_constructor(Demo)
-_make_time = slots_constructor(Time)
-_register(_Codec(Demo, _DEMO.size, _parse_demo, _build_demo))
-_register(_Codec(Time, _TIME.size, _parse_time, _build_time))
+_DEMO_ENV: dict[str, Any] = {
+    "_unpack": _DEMO.unpack,
+    "_unpack_from": _DEMO.unpack_from,
+    "_states": _CTRL_STATES,
+    "_radians": math.radians,
+}
+_parse_demo = slots_function(Demo, "payload", ["v = _unpack(payload)"], _DEMO_VALUES, _DEMO_ENV)
+_parse_demo_from = slots_function(
+    Demo, "data, offset", ["v = _unpack_from(data, offset)"], _DEMO_VALUES, _DEMO_ENV
+)
+_make_time = slots_function(Time, "time_s", [], ["time_s"])
+_register(_Codec(Demo, _DEMO.size, _parse_demo, _build_demo, _parse_demo_from))
+_register(_Codec(Time, _TIME.size, _parse_time, _build_time, _parse_time_from))
 
 OPTION_TYPES: Mapping[int, type[NavdataOption]] = MappingProxyType(
     {tag: codec.cls for tag, codec in sorted(_CODECS.items())}
@@ -1177,22 +1193,50 @@ class Navdata:
 
 def checksum(data: bytes) -> int:
     """The navdata checksum: the 32-bit unsigned sum of every byte."""
-    return sum(data) & _U32
+    return _byte_sum(data, len(data)) & _U32
 
 
-def _parse_option(tag: int, payload: bytes) -> NavdataOption:
+# sum() takes one Python int per byte; zlib's adler32 adds the bytes in C, and the low
+# half of an adler32 started at 0 is their sum mod 65521: exact for up to 256 bytes
+# (256 * 255 < 65521), so a packet is summed 256 bytes at a time.
+_ADLER_CHUNK = 256
+
+
+def _byte_sum(data: bytes, end: int) -> int:
+    """The sum of the bytes of ``data[:end]``."""
+    if end <= _ADLER_CHUNK:
+        return _adler32(data[:end], 0) & 0xFFFF
+    total = 0
+    last = end - _ADLER_CHUNK
+    for start in range(0, last, _ADLER_CHUNK):
+        total += _adler32(data[start : start + _ADLER_CHUNK], 0) & 0xFFFF
+    # The last chunk ends at `end` and starts where the loop stopped (it may be short).
+    tail = (last + _ADLER_CHUNK - 1) // _ADLER_CHUNK * _ADLER_CHUNK
+    return total + (_adler32(data[tail:end], 0) & 0xFFFF)
+
+
+def _decode_block(data: bytes, tag: int, start: int, end: int) -> NavdataOption:
+    """The value of the block whose payload is ``data[start:end]``."""
     entry = _PARSERS.get(tag)
-    if entry is not None and len(payload) == entry[0]:
-        value = entry[1](payload)
+    if entry is not None and end - start == entry[0]:
+        value = entry[1](data, start)
         if value is not None:
             return value
-    return RawOption(tag, payload)
+    return RawOption(tag, data[start:end])
 
 
-# tag -> (payload size, parse), so the per-block decode does one lookup.
-_PARSERS: dict[int, tuple[int, Callable[[bytes], NavdataOption | None]]] = {
-    tag: (codec.size, codec.parse) for tag, codec in _CODECS.items()
+def _decode_blocks(
+    data: bytes, tags: tuple[int, ...], starts: tuple[int, ...], ends: tuple[int, ...]
+) -> tuple[NavdataOption, ...]:
+    return tuple([_decode_block(data, *block) for block in zip(tags, starts, ends, strict=True)])
+
+
+# tag -> (payload size, parse in place), so the per-block decode does one lookup.
+_PARSERS: dict[int, tuple[int, Callable[[bytes, int], NavdataOption | None]]] = {
+    tag: (codec.size, codec.parse_from) for tag, codec in _CODECS.items()
 }
+# Typed options whose decode can still refuse a block (Time: microseconds >= 1 s).
+_MAY_REFUSE = frozenset({Time.TAG})
 
 # Typed class -> the tags whose typed value is an instance of it, for option(cls) on a
 # packet not yet decoded. Option decoding cannot fail (every check that raises happens
@@ -1209,15 +1253,25 @@ class _ParsedNavdata(Navdata):
     decoded on first use (``options`` all at once; ``demo`` / ``option(cls)`` just the
     block asked for). Equal to, hashed, printed and pickled as the eager ``Navdata``."""
 
-    __slots__ = ("_blocks",)
-    _blocks: list[tuple[int, bytes]]
+    # The packet, each block's tag and payload bounds, and the layout's own decoder of
+    # every block at once (None for a layout not in the cache).
+    __slots__ = ("_data", "_decode_all", "_ends", "_starts", "_tags")
+    _data: bytes
+    _tags: tuple[int, ...]
+    _starts: tuple[int, ...]
+    _ends: tuple[int, ...]
+    _decode_all: Callable[[bytes], tuple[NavdataOption, ...]] | None
 
     @property
     def options(self) -> tuple[NavdataOption, ...]:
         try:
             opts: tuple[NavdataOption, ...] = _OPTIONS_SLOT.__get__(self, Navdata)
         except AttributeError:
-            opts = tuple([_parse_option(tag, payload) for tag, payload in self._blocks])
+            decode_all = self._decode_all
+            if decode_all is not None:
+                opts = decode_all(self._data)
+            else:
+                opts = _decode_blocks(self._data, self._tags, self._starts, self._ends)
             _OPTIONS_SLOT.__set__(self, opts)
         return opts
 
@@ -1233,9 +1287,10 @@ class _ParsedNavdata(Navdata):
             try:
                 _OPTIONS_SLOT.__get__(self, Navdata)
             except AttributeError:  # not decoded yet: decode only the candidate blocks
-                for tag, payload in self._blocks:
+                data = self._data
+                for tag, start, end in zip(self._tags, self._starts, self._ends, strict=True):
                     if tag in tags:
-                        opt = _parse_option(tag, payload)
+                        opt = _decode_block(data, tag, start, end)
                         if isinstance(opt, cls):
                             return opt
                 return None
@@ -1268,11 +1323,67 @@ class _ParsedNavdata(Navdata):
 _SET_STATE = Navdata.__dict__["state"].__set__
 _SET_SEQUENCE = Navdata.__dict__["sequence"].__set__
 _SET_VISION_FLAG = Navdata.__dict__["vision_flag"].__set__
-_SET_BLOCKS = _ParsedNavdata.__dict__["_blocks"].__set__
+_SET_DATA = _ParsedNavdata.__dict__["_data"].__set__
+_SET_TAGS = _ParsedNavdata.__dict__["_tags"].__set__
+_SET_STARTS = _ParsedNavdata.__dict__["_starts"].__set__
+_SET_ENDS = _ParsedNavdata.__dict__["_ends"].__set__
+_SET_DECODE_ALL = _ParsedNavdata.__dict__["_decode_all"].__set__
 # DroneState(x) costs a microsecond (enum flag machinery); a drone repeats a handful of
 # state words, so remember them (bounded: random input cannot grow it without limit).
 _STATES: dict[int, DroneState] = {}
 _MAX_STATES = 1024
+
+
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    """The block layout of the packets of one length, as the walk found it: a packet of
+    that length whose every tag/size prefix reads the same takes the same walk, so one
+    unpack and one compare replace it."""
+
+    prefixes: Callable[[bytes, int], tuple[Any, ...]]  # unpack_from(packet, 16)
+    expected: tuple[int, ...]  # tag, size of each block, then CHECKSUM_TAG, 8
+    checksum_at: int
+    tags: tuple[int, ...]
+    starts: tuple[int, ...]
+    ends: tuple[int, ...]
+    decode_all: Callable[[bytes], tuple[NavdataOption, ...]]
+
+
+# Packet length -> the layout first seen at that length. A drone sends a few lengths
+# (bootstrap, demo, full); bounded, so random input cannot grow it without limit.
+_LAYOUTS: dict[int, _Layout] = {}
+_MAX_LAYOUTS = 64
+
+
+def _compile_layout(
+    tags: tuple[int, ...], starts: tuple[int, ...], ends: tuple[int, ...], checksum_at: int
+) -> _Layout:
+    fmt = ["<"]
+    expected: list[int] = []
+    calls = []
+    env: dict[str, Any] = {"_decode_block": _decode_block}
+    for i, (tag, start, end) in enumerate(zip(tags, starts, ends, strict=True)):
+        fmt.append(f"HH{end - start}x")
+        expected += (tag, end - start + 4)
+        entry = _PARSERS.get(tag)
+        if entry is not None and end - start == entry[0] and tag not in _MAY_REFUSE:
+            env[f"_p{i}"] = entry[1]
+            calls.append(f"_p{i}(data, {start})")
+        else:
+            calls.append(f"_decode_block(data, {tag}, {start}, {end})")
+    fmt.append("HH4x")
+    expected += (CHECKSUM_TAG, _CHECKSUM_BLOCK.size)
+    src = "def decode_all(data):\n    return (\n" + "".join(f"        {c},\n" for c in calls)
+    exec(src + "    )\n", env)  # one call per block, offsets as constants
+    return _Layout(
+        struct.Struct("".join(fmt)).unpack_from,
+        tuple(expected),
+        checksum_at,
+        tags,
+        starts,
+        ends,
+        env["decode_all"],
+    )
 
 
 def parse_navdata(data: bytes) -> Navdata:
@@ -1281,6 +1392,8 @@ def parse_navdata(data: bytes) -> Navdata:
     The header, every block's size and the checksum are checked here; the option values
     are decoded when first used (see :class:`Navdata`), which cannot fail.
     """
+    if type(data) is not bytes:
+        data = bytes(data)  # decoded later: from a copy the caller cannot change
     n = len(data)
     if n < BOOTSTRAP_SIZE:
         raise NavdataError(
@@ -1289,8 +1402,41 @@ def parse_navdata(data: bytes) -> Navdata:
     magic, state, sequence, vision_flag = _HEADER.unpack_from(data, 0)
     if magic != NAVDATA_MAGIC:
         raise NavdataError(f"bad navdata magic 0x{magic:08x}, expected 0x{NAVDATA_MAGIC:08x}")
-    blocks: list[tuple[int, bytes]] = []
-    append = blocks.append
+    layout = _LAYOUTS.get(n)
+    if layout is not None and layout.prefixes(data, 16) == layout.expected:
+        offset = layout.checksum_at
+        _check_sum(data, offset)
+        tags, starts, ends = layout.tags, layout.starts, layout.ends
+        decode_all: Callable[[bytes], tuple[NavdataOption, ...]] | None = layout.decode_all
+    else:
+        tags, starts, ends, offset = _walk(data, n)
+        decode_all = None
+        if layout is None and len(_LAYOUTS) < _MAX_LAYOUTS:
+            layout = _LAYOUTS[n] = _compile_layout(tags, starts, ends, offset)
+            decode_all = layout.decode_all
+    flags = _STATES.get(state)
+    if flags is None:
+        flags = DroneState(state)
+        if len(_STATES) < _MAX_STATES:
+            _STATES[state] = flags
+    nav = _NEW(_ParsedNavdata)
+    _SET_STATE(nav, flags)
+    _SET_SEQUENCE(nav, sequence)
+    _SET_VISION_FLAG(nav, vision_flag)
+    _SET_DATA(nav, data)
+    _SET_TAGS(nav, tags)
+    _SET_STARTS(nav, starts)
+    _SET_ENDS(nav, ends)
+    _SET_DECODE_ALL(nav, decode_all)
+    return nav
+
+
+def _walk(data: bytes, n: int) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...], int]:
+    """Walk the option blocks by their size fields and check the checksum block: each
+    block's tag and payload bounds, and the checksum block's offset."""
+    tags: list[int] = []
+    starts: list[int] = []
+    ends: list[int] = []
     unpack_prefix = _PREFIX.unpack_from
     offset = 16  # _HEADER.size
     while True:
@@ -1308,32 +1454,30 @@ def parse_navdata(data: bytes) -> Navdata:
         if tag == CHECKSUM_TAG:
             if size != _CHECKSUM_BLOCK.size:
                 raise NavdataError(f"navdata checksum block has size {size}, expected 8")
-            (expected,) = _U32_LE.unpack_from(data, offset + 4)
-            computed = checksum(data[:offset])
-            if expected != computed:
-                raise NavdataError(
-                    f"navdata checksum mismatch: packet says {expected}, computed {computed}"
-                )
+            _check_sum(data, offset)
             if end != n:
                 raise NavdataError(f"{n - end} bytes after the navdata checksum block")
             break
-        append((tag, data[offset + 4 : end]))
+        tags.append(tag)
+        starts.append(offset + 4)
+        ends.append(end)
         offset = end
-    flags = _STATES.get(state)
-    if flags is None:
-        flags = DroneState(state)
-        if len(_STATES) < _MAX_STATES:
-            _STATES[state] = flags
-    nav = _NEW(_ParsedNavdata)
-    _SET_STATE(nav, flags)
-    _SET_SEQUENCE(nav, sequence)
-    _SET_VISION_FLAG(nav, vision_flag)
-    _SET_BLOCKS(nav, blocks)
-    return nav
+    return tuple(tags), tuple(starts), tuple(ends), offset
+
+
+def _check_sum(data: bytes, offset: int) -> None:
+    """Check the checksum block at ``offset`` against the bytes before it."""
+    (expected,) = _U32_LE.unpack_from(data, offset + 4)
+    computed = _byte_sum(data, offset) & _U32
+    if expected != computed:
+        raise NavdataError(
+            f"navdata checksum mismatch: packet says {expected}, computed {computed}"
+        )
 
 
 _NEW = object.__new__
 _U32_LE = struct.Struct("<I")
+_adler32 = zlib.adler32
 
 
 def _build_option(option: NavdataOption) -> bytes:
