@@ -36,7 +36,7 @@ from types import MappingProxyType
 from typing import Any, ClassVar, TypeVar
 
 from ardrone_autoland.errors import NavdataError
-from ardrone_autoland.protocol._slots import slots_function
+from ardrone_autoland.protocol._slots import slots_code, slots_function
 
 __all__ = [
     "BOOTSTRAP_SIZE",
@@ -292,7 +292,7 @@ def _layout(
             plan.append((i, i + n, row, scales.get(name, 0.0), code not in "fd"))
             i += n
 
-        parse, parse_from = _compile_parse(cls, st, plan)
+        parse, parse_from = _compile_parse(cls, st, names, plan)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
@@ -317,7 +317,10 @@ def _layout(
 
 
 def _compile_parse(
-    cls: type[_T], st: struct.Struct, plan: list[tuple[int, int, int, float, bool]]
+    cls: type[_T],
+    st: struct.Struct,
+    names: tuple[str, ...],
+    plan: list[tuple[int, int, int, float, bool]],
 ) -> tuple[Callable[[bytes], NavdataOption], Callable[[bytes, int], NavdataOption]]:
     """Straight-line parse functions for a layout: unpack, scale, build the value.
     ``parse(payload)`` takes the block's exact payload, ``parse_from(data, offset)`` reads
@@ -329,24 +332,30 @@ def _compile_parse(
     finite, so every value and NaN payload is as before.
     """
     env: dict[str, Any] = {"_unpack": st.unpack, "_unpack_from": st.unpack_from}
-    exprs = []
-    for i, (a, b, row, k, _) in enumerate(plan):
+    statements: list[str] = []
+    for i, (name, (a, b, row, k, _)) in enumerate(zip(names, plan, strict=True)):
+        if row == 0 and not k:
+            statements.append(f"o.{name} = f[{a}]")
+            continue
         if k:
             env[f"_k{i}"] = k
         if row == 0:
-            exprs.append(f"(x if (x := f[{a}] * _k{i}) - x == 0 else f[{a}])" if k else f"f[{a}]")
+            value = f"(x if (x := f[{a}] * _k{i}) - x == 0 else f[{a}])"
         elif row < 0:
             if k:
                 items = "".join(
                     f"f[{j}] * _k{i} if f[{j}] - f[{j}] == 0 else f[{j}], " for j in range(a, b)
                 )
-                exprs.append(f"({items})")
+                value = f"({items})"
             else:
-                exprs.append(f"f[{a}:{b}]")
+                value = f"f[{a}:{b}]"
         else:
-            exprs.append("(" + "".join(f"f[{j}:{j + row}], " for j in range(a, b, row)) + ")")
-    parse = slots_function(cls, "payload", ["f = _unpack(payload)"], exprs, env)
-    parse_from = slots_function(cls, "data, offset", ["f = _unpack_from(data, offset)"], exprs, env)
+            value = "(" + "".join(f"f[{j}:{j + row}], " for j in range(a, b, row)) + ")"
+        statements.append(f"o.{name} = {value}")
+    parse = slots_code(cls, "payload", ["f = _unpack(payload)"], statements, list(names), env)
+    parse_from = slots_code(
+        cls, "data, offset", ["f = _unpack_from(data, offset)"], statements, list(names), env
+    )
     return parse, parse_from
 
 

@@ -35,12 +35,12 @@ from __future__ import annotations
 
 import re
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import IntEnum
 from typing import Any
 
 from ardrone_autoland.errors import PaveError
-from ardrone_autoland.protocol._slots import slots_builder
+from ardrone_autoland.protocol._slots import slots_unpacker
 
 __all__ = [
     "CODEC_H264",
@@ -89,10 +89,13 @@ class FrameType(IntEnum):
 
 
 _FRAME_TYPES = tuple(FrameType)
+_FRAME_TYPES_COUNT = len(_FRAME_TYPES)
 
 # Scanning every payload byte for a signature is most of the framer's work: re finds a
 # literal by memchr on its first byte, twice as fast as bytes.find on CPython 3.11.
 _find_signature = re.compile(re.escape(SIGNATURE)).search
+# A signature split across two segments makes the second start with one of these.
+_SPLIT_SIGNATURE_ENDS = frozenset(SIGNATURE[1:])
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,13 +185,14 @@ def _is_later_header(current: tuple[Any, ...], candidate: tuple[Any, ...]) -> bo
 
 
 # (fixed-header fields, header_extra, payload) -> PaveFrame, straight from the unpacked
-# tuple (f[0] is the signature; f[13] the frame type, made a FrameType).
-_make_frame = slots_builder(
+# tuple (its first item is the signature; the frame type is made a FrameType).
+_FIELD_NAMES = [f.name for f in fields(PaveFrame)]
+_make_frame = slots_unpacker(
     PaveFrame,
     "f, header_extra, payload",
-    [*(f"f[{i}]" for i in range(1, 13)), "_types[f[13]]"]
-    + [f"f[{i}]" for i in range(14, 25)]
-    + ["header_extra", "payload"],
+    "f",
+    ["_signature", *_FIELD_NAMES[:12], "_frame_type", *_FIELD_NAMES[13:24]],
+    {"frame_type": "_types[_frame_type]", "header_extra": "header_extra", "payload": "payload"},
     {"_types": _FRAME_TYPES},
 )
 
@@ -377,23 +381,34 @@ class PaveFramer:
     """
 
     __slots__ = (
-        "_buf",
+        "_extra",
         "_fields",
+        "_have",
         "_max_payload_size",
         "_need",
+        "_parts",
         "_scan",
         "_synced",
+        "_tail",
         "frames",
         "resyncs",
         "skipped_bytes",
     )
 
     def __init__(self, *, max_payload_size: int = MAX_PAYLOAD_SIZE) -> None:
-        self._max_payload_size = max_payload_size
-        self._buf = bytearray()
-        self._fields: tuple[Any, ...] | None = None  # header being completed, validated
-        self._need = 0  # header_size + payload_size of that header
-        self._scan = 0  # offset from that header where the embedded-header scan resumes
+        # A header is refused above either bound: one compare for both.
+        self._max_payload_size = min(max_payload_size, MAX_PAYLOAD_SIZE)
+        # Between calls the framer holds either `_tail`, bytes that may begin a frame (a
+        # split signature, a header not complete yet), or the frame being completed: its
+        # validated header fields and extra header bytes, and its payload so far as the
+        # segments came (`_parts`, `_have` of `_need` bytes), joined once when complete.
+        self._tail = b""
+        self._fields: tuple[Any, ...] | None = None
+        self._extra = b""
+        self._parts: list[bytes] = []
+        self._have = 0
+        self._need = 0
+        self._scan = 0  # payload offset where the embedded-header scan resumes
         self._synced = True  # False while scanning, so one loss of sync counts once
         self.frames = 0
         self.resyncs = 0
@@ -402,14 +417,15 @@ class PaveFramer:
     @property
     def pending_bytes(self) -> int:
         """Bytes held for a frame not yet complete (or a possible signature start)."""
-        return len(self._buf)
+        if self._fields is None:
+            return len(self._tail)
+        return int(self._fields[3]) + self._have
 
     def reset(self) -> None:
         """Forget buffered bytes (after a reconnect); the counters are kept."""
-        self._buf.clear()
+        self._tail = b""
         self._fields = None
-        self._need = 0
-        self._scan = 0
+        self._parts = []
         self._synced = True
 
     def _skip(self, n: int) -> None:
@@ -419,127 +435,261 @@ class PaveFramer:
         self.skipped_bytes += n
 
     def feed(self, data: bytes) -> list[PaveFrame]:
-        buf = self._buf
-        if not buf and type(data) is bytes:
-            # Nothing held: work on `data` itself, so a frame wholly inside it is sliced
-            # from it (one copy) and only the unfinished rest is kept in the buffer.
-            return self._frames(data, data)
-        buf += data
-        end = len(buf)
-        if end < self._need and self._fields is not None:
-            # Mid-payload and still short (most TCP segments of a frame): the loop below
-            # would only scan the new bytes for an embedded header; do just that.
-            start = self._scan
-            if _find_signature(buf, start, end) is None:
-                # A signature may straddle the end: resume 3 bytes back next time.
-                self._scan = start if start > end - 3 else end - 3
-                return []
-        return self._frames(buf, None)
-
-    def _frames(self, src: bytes | bytearray, data: bytes | None) -> list[PaveFrame]:
-        """Frame `src`: the held buffer (`data` None) or a fresh `data` while nothing
-        is held; what is left unframed ends up in the buffer."""
-        buf = self._buf
-        find = src.find
-        find_signature = _find_signature
-        unpack_from = _FIXED.unpack_from
-        out: list[PaveFrame] = []
-        pos = 0  # bytes of src consumed in this call
-        end = len(src)
-        # The state lives in locals inside the loop (this runs for every TCP segment) and
-        # is written back on the way out.
+        if type(data) is not bytes:
+            data = bytes(data)
         fields = self._fields
+        if fields is None:
+            tail = self._tail
+            if tail:
+                self._tail = b""
+                return self._frames(tail + data, 0)
+            return self._frames(data, 0) if data else []
+        # A frame is being completed. Most segments bring only more of its payload: no
+        # signature in them, none split across the last segment (data[0] would go on
+        # with it) and no candidate header waiting for its bytes. Then the scan for an
+        # embedded header is one search of `data`, and the segment is kept as it came.
+        have = self._have
+        n = len(data)
+        if n and self._scan >= have - 3 and data[0] not in _SPLIT_SIGNATURE_ENDS:
+            total = have + n
+            if total < self._need:
+                if _find_signature(data) is None:
+                    self._parts.append(data)
+                    self._have = total
+                    if self._scan < total - 3:
+                        self._scan = total - 3
+                    return []
+            elif _find_signature(data, 0, self._need - have) is None:
+                k = self._need - have  # the bytes of data that end the payload
+                parts = self._parts
+                if parts:
+                    parts.append(data[:k])
+                    payload = b"".join(parts)
+                    self._parts = []
+                else:
+                    payload = data[:k]
+                out = [_make_frame(fields, self._extra, payload)]
+                self._fields = None
+                self._synced = True
+                self.frames += 1
+                if k < n and not self._hold(data, k):
+                    out += self._frames(data, k)
+                return out
+        return self._continue(fields, data) if n else []
+
+    def _hold(self, src: bytes, pos: int) -> bool:
+        """Keep the frame at ``pos`` as the one being completed, if it is the usual
+        case (a valid header, the frame not complete in ``src``, no signature in its
+        payload so far); False, holding nothing, for _frames to decide."""
+        end = len(src)
+        if end - pos < MIN_HEADER_SIZE or not src.startswith(SIGNATURE, pos):
+            return False
+        header = _FIXED.unpack_from(src, pos)
+        header_size: int = header[3]
+        payload_size: int = header[4]
+        start = pos + header_size
+        if (
+            payload_size > self._max_payload_size
+            or not MIN_HEADER_SIZE <= header_size <= MAX_HEADER_SIZE
+            or header[13] >= _FRAME_TYPES_COUNT
+            or start > end
+            or start + payload_size <= end
+            or _find_signature(src, start) is not None
+        ):
+            return False
+        self._keep(src, pos, header, end - start - 3 if end - start > 3 else 0)
+        return True
+
+    def _keep(self, src: bytes, pos: int, header: tuple[Any, ...], scan: int) -> None:
+        """Hold the frame whose valid header is at ``pos`` and whose payload goes past
+        the end of ``src``; ``scan`` is the payload offset where the scan resumes."""
+        start = pos + header[3]
+        self._fields = header
+        self._extra = src[pos + MIN_HEADER_SIZE : start]
+        self._have = len(src) - start
+        self._parts = [src[start:]] if self._have else []
+        self._need = header[4]
+        self._scan = scan
+
+    def _continue(self, fields: tuple[Any, ...], data: bytes) -> list[PaveFrame]:
+        """`data` for the frame being completed, in general: the embedded-header scan of
+        _frame_at, in payload offsets, on `data` plus the held bytes where a signature
+        may still start."""
+        have = self._have
         need = self._need
         scan = self._scan
-        view: memoryview | None = None
-        try:
-            while True:
-                if fields is None:
-                    if end - pos < 4:
-                        break
-                    if not src.startswith(SIGNATURE, pos):
-                        found = find(SIGNATURE, pos + 1)
-                        if found < 0:
-                            # Keep 3 bytes: they may be the start of a signature split by
-                            # the chunking.
-                            keep_from = max(pos, end - 3)
-                            self._skip(keep_from - pos)
-                            pos = keep_from
-                            break
-                        self._skip(found - pos)
-                        pos = found
-                    if end - pos < MIN_HEADER_SIZE:
-                        break
-                    header = unpack_from(src, pos)
-                    payload_size: int = header[4]
-                    if payload_size > self._max_payload_size or _check_header(header):
-                        # Step past this "PaVE" and scan for the next one.
-                        self._skip(1)
-                        pos += 1
-                        continue
-                    fields = header
-                    scan = header[3]
-                    need = scan + payload_size
-                # Look for the header of a later frame inside the claimed payload. Each
-                # byte is scanned once across calls, and only headers lying wholly inside
-                # the claimed frame count, so the answer depends on the bytes, not on the
-                # chunking; `scan` (from the frame start) is where the next call resumes.
-                frame_end = pos + need
-                limit = end if end < frame_end else frame_end
-                start = pos + scan
-                embedded = -1
-                while True:
-                    match = find_signature(src, start, limit)
-                    if match is None:
-                        # A signature may straddle `limit`: resume 3 bytes back next time.
-                        scan = max(start, limit - 3) - pos
-                        break
-                    q = match.start()
-                    if q + MIN_HEADER_SIZE > frame_end:
-                        scan = frame_end - pos  # no room for a header from here on
-                        break
-                    if q + MIN_HEADER_SIZE > end:
-                        scan = q - pos  # decide when the candidate header has arrived
-                        break
-                    if _is_later_header(fields, unpack_from(src, q)):
-                        embedded = q
-                        break
-                    start = q + 1
-                if embedded >= 0:
-                    # payload_size was corrupt: the next frame starts inside this one.
-                    self._skip(embedded - pos)
-                    pos = embedded
-                    fields = None
-                    continue
-                if end < frame_end:
-                    break
-                header_size: int = fields[3]
-                if data is not None:  # src is data
-                    extra = data[pos + MIN_HEADER_SIZE : pos + header_size]
-                    payload = data[pos + header_size : frame_end]
-                else:
-                    # Slicing a memoryview copies once; slicing the bytearray and then
-                    # converting would copy twice. The view is released (finally) before
-                    # the bytearray is resized.
-                    if view is None:
-                        view = memoryview(src)
-                    extra = bytes(view[pos + MIN_HEADER_SIZE : pos + header_size])
-                    payload = bytes(view[pos + header_size : frame_end])
-                out.append(_make_frame(fields, extra, payload))
-                self._synced = True
-                fields = None
-                pos = frame_end
-        finally:
-            if view is not None:
-                view.release()
-            self._fields = fields
-            self._need = need
+        total = have + len(data)
+        limit = total if total < need else need
+        if scan < have - 3 or (scan < have and data[0] in _SPLIT_SIGNATURE_ENDS):
+            # A candidate header waits for its bytes (fewer than 64 of them are held),
+            # or a signature may be split across the segments.
+            base = scan
+            window = self._held_tail(have - base) + data
+        else:
+            # No signature can start in the held bytes any more (a split one would go
+            # on with data[0]): scan `data` only.
+            base = have
+            window = data
+        start = scan - base if scan > base else 0
+        end = limit - base
+        while True:
+            match = _find_signature(window, start, end)
+            if match is None:
+                # A signature may straddle `limit`: resume 3 bytes back next time.
+                scan = base + (start if start > end - 3 else end - 3)
+                break
+            q = base + match.start()
+            if q + MIN_HEADER_SIZE > need:
+                scan = need  # no room for a header from here on
+                break
+            if q + MIN_HEADER_SIZE > total:
+                scan = q  # decide when the candidate header has arrived
+                break
+            if _is_later_header(fields, _FIXED.unpack_from(window, q - base)):
+                # payload_size was corrupt: the next frame starts inside this one.
+                self._skip(fields[3] + q)
+                self._fields = None
+                self._parts = []
+                return self._frames(window, q - base)
+            start = q - base + 1
+        if total < need:
+            self._parts.append(data)
+            self._have = total
             self._scan = scan
-            self.frames += len(out)
-            if data is None:
-                if pos:
-                    del buf[:pos]
-            elif pos < end:
-                with memoryview(data) as view:
-                    buf += view[pos:]
+            return []
+        k = need - have  # the bytes of data that end the payload
+        self._parts.append(data[:k])
+        frame = _make_frame(fields, self._extra, b"".join(self._parts))
+        self._fields = None
+        self._parts = []
+        self._synced = True
+        self.frames += 1
+        out = self._frames(data, k)
+        out.insert(0, frame)
         return out
+
+    def _held_tail(self, n: int) -> bytes:
+        """The last ``n`` payload bytes held (n < 64: a few segments at most)."""
+        parts = self._parts
+        piece = parts[-1]
+        if len(piece) >= n:
+            return piece[len(piece) - n :]
+        pieces = []
+        got = 0
+        i = len(parts)
+        while got < n:
+            i -= 1
+            pieces.append(parts[i])
+            got += len(parts[i])
+        pieces.reverse()
+        return b"".join(pieces)[got - n :]
+
+    def _frames(self, src: bytes, pos: int) -> list[PaveFrame]:
+        """Frame ``src`` from ``pos`` while nothing is held; what is left unframed is
+        kept (in `_tail`, or as the frame being completed)."""
+        max_payload_size = self._max_payload_size
+        out: list[PaveFrame] = []
+        end = len(src)
+        while True:
+            if src.startswith(SIGNATURE, pos) and end - pos >= MIN_HEADER_SIZE:
+                header = _FIXED.unpack_from(src, pos)
+                header_size: int = header[3]
+                payload_size: int = header[4]
+                if (
+                    payload_size <= max_payload_size
+                    and MIN_HEADER_SIZE <= header_size <= MAX_HEADER_SIZE
+                    and header[13] < _FRAME_TYPES_COUNT
+                ):
+                    start = pos + header_size
+                    frame_end = start + payload_size
+                    if frame_end <= end and _find_signature(src, start, frame_end) is None:
+                        # The common case: a whole frame, no signature in its payload.
+                        out.append(
+                            _make_frame(
+                                header, src[pos + MIN_HEADER_SIZE : start], src[start:frame_end]
+                            )
+                        )
+                        self._synced = True
+                        pos = frame_end
+                        continue
+                    pos = self._frame_at(src, pos, header, out)
+                    if pos < 0:
+                        break
+                    continue
+                # Not a header (the rules of _check_header): step past this "PaVE"
+                # and scan for the next one.
+                self._skip(1)
+                pos += 1
+                continue
+            if end - pos < 4:
+                break
+            if not src.startswith(SIGNATURE, pos):
+                found = src.find(SIGNATURE, pos + 1)
+                if found < 0:
+                    # Keep 3 bytes: they may be the start of a signature split by the
+                    # chunking.
+                    keep_from = max(pos, end - 3)
+                    self._skip(keep_from - pos)
+                    pos = keep_from
+                    break
+                self._skip(found - pos)
+                pos = found
+            if end - pos < MIN_HEADER_SIZE:
+                break
+        self.frames += len(out)
+        if 0 <= pos < end:
+            # A signature split by the chunking, or a header not complete yet (checked
+            # again, from the same bytes, when the rest has come).
+            self._tail = src[pos:] if pos else src
+        return out
+
+    def _frame_at(self, src: bytes, pos: int, header: tuple[Any, ...], out: list[PaveFrame]) -> int:
+        """The frame whose valid header is at ``pos``, when the fast path cannot take
+        it (not complete yet, or a signature inside): where to go on, or -1 once what
+        is left is held."""
+        end = len(src)
+        header_size: int = header[3]
+        payload_size: int = header[4]
+        need = header_size + payload_size
+        frame_end = pos + need
+        # Look for the header of a later frame inside the claimed payload. Each byte is
+        # scanned once across calls, and only headers lying wholly inside the claimed
+        # frame count, so the answer depends on the bytes, not on the chunking; `scan`
+        # (from the frame start) is where the next call resumes.
+        limit = end if end < frame_end else frame_end
+        start = pos + header_size
+        while True:
+            match = _find_signature(src, start, limit)
+            if match is None:
+                # A signature may straddle `limit`: resume 3 bytes back next time.
+                scan = max(start, limit - 3) - pos
+                break
+            q = match.start()
+            if q + MIN_HEADER_SIZE > frame_end:
+                scan = need  # no room for a header from here on
+                break
+            if q + MIN_HEADER_SIZE > end:
+                scan = q - pos  # decide when the candidate header has arrived
+                break
+            if _is_later_header(header, _FIXED.unpack_from(src, q)):
+                # payload_size was corrupt: the next frame starts inside this one.
+                self._skip(q - pos)
+                return q
+            start = q + 1
+        if frame_end <= end:
+            out.append(
+                _make_frame(
+                    header,
+                    src[pos + MIN_HEADER_SIZE : pos + header_size],
+                    src[pos + header_size : frame_end],
+                )
+            )
+            self._synced = True
+            return frame_end
+        if end - pos < header_size:
+            # The header's extra bytes are still missing: held as a tail, checked
+            # again, from the same bytes, when the rest has come.
+            self._tail = src[pos:] if pos else src
+        else:
+            self._keep(src, pos, header, scan - header_size)
+        return -1
