@@ -452,6 +452,7 @@ class PaveFramer:
         n = len(data)
         if n and self._scan >= have - 3 and data[0] not in _SPLIT_SIGNATURE_ENDS:
             total = have + n
+            k = self._need - have  # the bytes of data that end the payload
             if total < self._need:
                 if _find_signature(data) is None:
                     self._parts.append(data)
@@ -459,46 +460,41 @@ class PaveFramer:
                     if self._scan < total - 3:
                         self._scan = total - 3
                     return []
-            elif _find_signature(data, 0, self._need - have) is None:
-                k = self._need - have  # the bytes of data that end the payload
+            elif _find_signature(data, 0, k) is None:
                 parts = self._parts
                 if parts:
                     parts.append(data[:k])
                     payload = b"".join(parts)
-                    self._parts = []
                 else:
                     payload = data[:k]
                 out = [_make_frame(fields, self._extra, payload)]
-                self._fields = None
                 self._synced = True
                 self.frames += 1
-                if k < n and not self._hold(data, k):
+                # The next frame usually starts right here and ends in a later segment,
+                # with no signature in the first part of its payload: held at once.
+                if n - k >= MIN_HEADER_SIZE and data.startswith(SIGNATURE, k):
+                    header = _FIXED.unpack_from(data, k)
+                    start = k + header[3]
+                    if (
+                        header[4] <= self._max_payload_size
+                        and MIN_HEADER_SIZE <= header[3] <= MAX_HEADER_SIZE
+                        and header[13] < _FRAME_TYPES_COUNT
+                        and start <= n < start + header[4]
+                        and _find_signature(data, start) is None
+                    ):
+                        self._fields = header
+                        self._extra = data[k + MIN_HEADER_SIZE : start]
+                        self._have = n - start
+                        self._parts = [data[start:]] if n > start else []
+                        self._need = header[4]
+                        self._scan = n - start - 3 if n - start > 3 else 0
+                        return out
+                self._fields = None
+                self._parts = []
+                if k < n:
                     out += self._frames(data, k)
                 return out
         return self._continue(fields, data) if n else []
-
-    def _hold(self, src: bytes, pos: int) -> bool:
-        """Keep the frame at ``pos`` as the one being completed, if it is the usual
-        case (a valid header, the frame not complete in ``src``, no signature in its
-        payload so far); False, holding nothing, for _frames to decide."""
-        end = len(src)
-        if end - pos < MIN_HEADER_SIZE or not src.startswith(SIGNATURE, pos):
-            return False
-        header = _FIXED.unpack_from(src, pos)
-        header_size: int = header[3]
-        payload_size: int = header[4]
-        start = pos + header_size
-        if (
-            payload_size > self._max_payload_size
-            or not MIN_HEADER_SIZE <= header_size <= MAX_HEADER_SIZE
-            or header[13] >= _FRAME_TYPES_COUNT
-            or start > end
-            or start + payload_size <= end
-            or _find_signature(src, start) is not None
-        ):
-            return False
-        self._keep(src, pos, header, end - start - 3 if end - start > 3 else 0)
-        return True
 
     def _keep(self, src: bytes, pos: int, header: tuple[Any, ...], scan: int) -> None:
         """Hold the frame whose valid header is at ``pos`` and whose payload goes past
