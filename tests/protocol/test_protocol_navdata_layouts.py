@@ -4,6 +4,7 @@ give: sum() of the bytes, and the walk's values and errors."""
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 from pathlib import Path
 
@@ -86,3 +87,35 @@ def test_other_buffers_parse_as_bytes(capture: bytes, kind: type) -> None:
     assert nav == parse_navdata(capture)
     raw = parse_navdata(kind(bytearray(_packet([(99, b"abc")])))).options
     assert raw == (RawOption(99, b"abc"),) and type(raw[0].data) is bytes
+
+
+def _bits(value: object) -> object:
+    if isinstance(value, float):
+        return struct.pack("<d", value)  # NaN payloads compare too
+    if isinstance(value, tuple):
+        return tuple(_bits(v) for v in value)
+    return value
+
+
+@given(st.lists(st.integers(0, 30), max_size=10), st.data())
+@settings(max_examples=150, deadline=None)
+def test_a_cached_layout_decodes_every_block_as_one_at_a_time(
+    tags: list[int], data: st.DataObject
+) -> None:
+    # The cached layout decodes all blocks from one unpack of the packet; option(cls)
+    # decodes one block alone: bit for bit the same values (NaN and inf included).
+    blocks = []
+    for tag in tags:
+        codec = nd._CODECS.get(tag)
+        size = codec.size if codec is not None and data.draw(st.booleans()) else None
+        blocks.append((tag, data.draw(st.binary(min_size=size or 0, max_size=size or 40))))
+    packet = _packet(blocks)
+    nd._LAYOUTS.clear()
+    every = parse_navdata(packet).options
+    assert len(packet) in nd._LAYOUTS
+    assert len(every) == len(blocks)
+    for option in every:
+        alone = parse_navdata(packet).option(type(option))
+        assert alone is not None
+        first = next(o for o in every if isinstance(o, type(option)))
+        assert _bits(dataclasses.astuple(alone)) == _bits(dataclasses.astuple(first))  # type: ignore[call-overload]

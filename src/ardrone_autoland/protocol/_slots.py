@@ -60,19 +60,31 @@ def slots_code(
 ) -> Callable[..., _T]:
     """The builder the others generate: ``prelude``, then a new object ``o`` whose fields
     ``statements`` set (``assigned`` names them, each field once), made a ``cls``."""
-    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    lines, scope = slots_lines(cls, statements, assigned)
+    scope.update(env or {})
+    body = [*prelude, *lines, "return o"]
+    src = f"def make({params}):\n" + "".join(f"    {line}\n" for line in body)
+    exec(src, scope)  # generated from the dataclass's own field names
+    make: Callable[..., _T] = scope["make"]
+    return make
+
+
+def slots_lines(
+    cls: type, statements: list[str], assigned: list[str], suffix: str = ""
+) -> tuple[list[str], dict[str, Any]]:
+    """The lines that build one ``cls`` in a local ``o`` from ``statements`` (which set
+    each field of ``o`` once, ``assigned`` naming them), and the names they need;
+    ``suffix`` keeps those names apart when one function builds several values."""
+    names = [f.name for f in fields(cls)]
     if sorted(assigned) != sorted(names):
         raise TypeError(f"{cls.__name__}: the statements must set each field once")
     # The object is born as an unfrozen twin with the very same slots (plain attribute
     # stores, the interpreter's fast path), then becomes a ``cls``: a frozen dataclass's
     # own route, object.__setattr__ per field, costs ten times as much per field.
-    twin = _twin(cls)
-    scope: dict[str, Any] = {**(env or {}), "_new": object.__new__, "_twin": twin, "_cls": cls}
-    body = [*prelude, "o = _new(_twin)", *statements, "o.__class__ = _cls", "return o"]
-    src = f"def make({params}):\n" + "".join(f"    {line}\n" for line in body)
-    exec(src, scope)  # generated from the dataclass's own field names
-    make: Callable[..., _T] = scope["make"]
-    return make
+    scope: dict[str, Any] = {"_new": object.__new__, f"_twin{suffix}": _twin(cls)}
+    scope[f"_cls{suffix}"] = cls
+    lines = [f"o = _new(_twin{suffix})", *statements, f"o.__class__ = _cls{suffix}"]
+    return lines, scope
 
 
 def _twin(cls: type) -> type:

@@ -36,7 +36,7 @@ from types import MappingProxyType
 from typing import Any, ClassVar, TypeVar
 
 from ardrone_autoland.errors import NavdataError
-from ardrone_autoland.protocol._slots import slots_code, slots_function
+from ardrone_autoland.protocol._slots import slots_code, slots_function, slots_lines
 
 __all__ = [
     "BOOTSTRAP_SIZE",
@@ -246,6 +246,13 @@ class _Codec:
     build: Callable[[Any], bytes]
     # The same decode, read in place: (packet, payload offset) -> value or None.
     parse_from: Callable[[bytes, int], NavdataOption | None]
+    # For a packet's one unpack of all its blocks: the struct codes of the payload, how
+    # many values they unpack to, and body(base, suffix) -> the statements that set the
+    # fields of ``o`` from f[base:], and the names they use (suffixed, one set a block).
+    # None for a decode that can refuse a block (Time).
+    fmt: str = ""
+    count: int = 0
+    body: Callable[[int, str], tuple[list[str], dict[str, Any]]] | None = None
 
 
 _CODECS: dict[int, _Codec] = {}
@@ -292,7 +299,10 @@ def _layout(
             plan.append((i, i + n, row, scales.get(name, 0.0), code not in "fd"))
             i += n
 
-        parse, parse_from = _compile_parse(cls, st, names, plan)
+        def body(base: int, suffix: str) -> tuple[list[str], dict[str, Any]]:
+            return _layout_body(names, plan, base, suffix)
+
+        parse, parse_from = _compile_parse(cls, st, body)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
@@ -310,41 +320,39 @@ def _layout(
         cls.TAG = tag
         cls.LAYOUT = layout
         cls.SI_SCALES = MappingProxyType(scales)
-        _register(_Codec(cls, st.size, parse, build, parse_from))
+        _register(_Codec(cls, st.size, parse, build, parse_from, fmt[1:], plan[-1][1], body))
         return cls
 
     return wrap
 
 
-def _compile_parse(
-    cls: type[_T],
-    st: struct.Struct,
-    names: tuple[str, ...],
-    plan: list[tuple[int, int, int, float, bool]],
-) -> tuple[Callable[[bytes], NavdataOption], Callable[[bytes, int], NavdataOption]]:
-    """Straight-line parse functions for a layout: unpack, scale, build the value.
-    ``parse(payload)`` takes the block's exact payload, ``parse_from(data, offset)`` reads
-    it in place from the packet (no slice).
+def _layout_body(
+    names: tuple[str, ...], plan: list[tuple[int, int, int, float, bool]], base: int, suffix: str
+) -> tuple[list[str], dict[str, Any]]:
+    """The statements that set each field of ``o`` from the unpacked tuple ``f`` (this
+    layout's values start at ``f[base]``), and the scale factors they name.
 
     Each field's expression is the one the table-driven loop used, written out: a scaled
     scalar keeps its wire value when the product is not finite (``x - x == 0`` is False
     just for inf and NaN), a scaled tuple keeps each element whose wire value is not
     finite, so every value and NaN payload is as before.
     """
-    env: dict[str, Any] = {"_unpack": st.unpack, "_unpack_from": st.unpack_from}
+    env: dict[str, Any] = {}
     statements: list[str] = []
     for i, (name, (a, b, row, k, _)) in enumerate(zip(names, plan, strict=True)):
+        a, b = a + base, b + base
         if row == 0 and not k:
             statements.append(f"o.{name} = f[{a}]")
             continue
         if k:
-            env[f"_k{i}"] = k
+            env[f"_k{i}{suffix}"] = k
+        kname = f"_k{i}{suffix}"
         if row == 0:
-            value = f"(x if (x := f[{a}] * _k{i}) - x == 0 else f[{a}])"
+            value = f"(x if (x := f[{a}] * {kname}) - x == 0 else f[{a}])"
         elif row < 0:
             if k:
                 items = "".join(
-                    f"f[{j}] * _k{i} if f[{j}] - f[{j}] == 0 else f[{j}], " for j in range(a, b)
+                    f"f[{j}] * {kname} if f[{j}] - f[{j}] == 0 else f[{j}], " for j in range(a, b)
                 )
                 value = f"({items})"
             else:
@@ -352,9 +360,21 @@ def _compile_parse(
         else:
             value = "(" + "".join(f"f[{j}:{j + row}], " for j in range(a, b, row)) + ")"
         statements.append(f"o.{name} = {value}")
-    parse = slots_code(cls, "payload", ["f = _unpack(payload)"], statements, list(names), env)
+    return statements, env
+
+
+def _compile_parse(
+    cls: type[_T], st: struct.Struct, body: Callable[[int, str], tuple[list[str], dict[str, Any]]]
+) -> tuple[Callable[[bytes], NavdataOption], Callable[[bytes, int], NavdataOption]]:
+    """Straight-line parse functions for one block: unpack, then build the value.
+    ``parse(payload)`` takes the block's exact payload, ``parse_from(data, offset)`` reads
+    it in place from the packet (no slice)."""
+    statements, env = body(0, "")
+    env.update(_unpack=st.unpack, _unpack_from=st.unpack_from)
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    parse = slots_code(cls, "payload", ["f = _unpack(payload)"], statements, names, env)
     parse_from = slots_code(
-        cls, "data, offset", ["f = _unpack_from(data, offset)"], statements, list(names), env
+        cls, "data, offset", ["f = _unpack_from(data, offset)"], statements, names, env
     )
     return parse, parse_from
 
@@ -1058,28 +1078,37 @@ _TIME_US_BITS = 21
 _TIME_US_MASK = (1 << _TIME_US_BITS) - 1
 
 
-# Demo's fields from the unpacked tuple v: ctrl_state's high 16 bits are the major state
+# Demo's fields from the unpacked tuple: ctrl_state's high 16 bits are the major state
 # (a CtrlState when known), theta/phi/psi are float millidegrees, altitude int mm,
 # velocities float mm/s.
-_DEMO_VALUES = [
-    "_states.get(v[0] >> 16, v[0] >> 16)",
-    "v[0] & 0xFFFF",
-    "v[1]",
-    "_radians(v[2] / 1000.0)",
-    "_radians(v[3] / 1000.0)",
-    "_radians(v[4] / 1000.0)",
-    "v[5] / 1000.0",
-    "v[6] / 1000.0",
-    "v[7] / 1000.0",
-    "v[8] / 1000.0",
-    "v[9]",
-    "v[10:19]",
-    "v[19:22]",
-    "v[22]",
-    "v[23]",
-    "v[24:33]",
-    "v[33:36]",
-]
+def _demo_body(base: int, suffix: str) -> tuple[list[str], dict[str, Any]]:
+    f = [f"f[{base + i}]" for i in range(36)]
+
+    def span(a: int, b: int) -> str:
+        return f"f[{base + a}:{base + b}]"
+
+    values = [
+        f"_states.get({f[0]} >> 16, {f[0]} >> 16)",
+        f"{f[0]} & 0xFFFF",
+        f[1],
+        f"_radians({f[2]} / 1000.0)",
+        f"_radians({f[3]} / 1000.0)",
+        f"_radians({f[4]} / 1000.0)",
+        f"{f[5]} / 1000.0",
+        f"{f[6]} / 1000.0",
+        f"{f[7]} / 1000.0",
+        f"{f[8]} / 1000.0",
+        f[9],
+        span(10, 19),
+        span(19, 22),
+        f[22],
+        f[23],
+        span(24, 33),
+        span(33, 36),
+    ]
+    names = [field.name for field in fields(Demo)]
+    statements = [f"o.{name} = {value}" for name, value in zip(names, values, strict=True)]
+    return statements, {"_states": _CTRL_STATES, "_radians": math.radians}
 
 
 def _build_demo(d: Demo) -> bytes:
@@ -1137,18 +1166,20 @@ def _build_time(t: Time) -> bytes:
 
 
 _CTRL_STATES: dict[int, CtrlState] = {int(s): s for s in CtrlState}
-_DEMO_ENV: dict[str, Any] = {
-    "_unpack": _DEMO.unpack,
-    "_unpack_from": _DEMO.unpack_from,
-    "_states": _CTRL_STATES,
-    "_radians": math.radians,
-}
-_parse_demo = slots_function(Demo, "payload", ["v = _unpack(payload)"], _DEMO_VALUES, _DEMO_ENV)
-_parse_demo_from = slots_function(
-    Demo, "data, offset", ["v = _unpack_from(data, offset)"], _DEMO_VALUES, _DEMO_ENV
-)
+_parse_demo, _parse_demo_from = _compile_parse(Demo, _DEMO, _demo_body)
 _make_time = slots_function(Time, "time_s", [], ["time_s"])
-_register(_Codec(Demo, _DEMO.size, _parse_demo, _build_demo, _parse_demo_from))
+_register(
+    _Codec(
+        Demo,
+        _DEMO.size,
+        _parse_demo,
+        _build_demo,
+        _parse_demo_from,
+        _DEMO.format[1:],
+        36,
+        _demo_body,
+    )
+)
 _register(_Codec(Time, _TIME.size, _parse_time, _build_time, _parse_time_from))
 
 OPTION_TYPES: Mapping[int, type[NavdataOption]] = MappingProxyType(
@@ -1367,25 +1398,37 @@ _MAX_LAYOUTS = 64
 def _compile_layout(
     tags: tuple[int, ...], starts: tuple[int, ...], ends: tuple[int, ...], checksum_at: int
 ) -> _Layout:
-    fmt = ["<"]
+    prefixes = ["<"]
     expected: list[int] = []
-    calls = []
+    # decode_all: one unpack of every typed block's payload (the prefixes and the other
+    # blocks skipped as pad bytes), then each value built from its part of the tuple.
+    values = ["<"]
+    count = 0
+    lines: list[str] = []
     env: dict[str, Any] = {"_decode_block": _decode_block}
     for i, (tag, start, end) in enumerate(zip(tags, starts, ends, strict=True)):
-        fmt.append(f"HH{end - start}x")
+        prefixes.append(f"HH{end - start}x")
         expected += (tag, end - start + 4)
-        entry = _PARSERS.get(tag)
-        if entry is not None and end - start == entry[0] and tag not in _MAY_REFUSE:
-            env[f"_p{i}"] = entry[1]
-            calls.append(f"_p{i}(data, {start})")
+        codec = _CODECS.get(tag)
+        if codec is not None and end - start == codec.size and codec.body is not None:
+            values.append(f"4x{codec.fmt}")
+            statements, constants = codec.body(count, f"_{i}")
+            assigned = [f.name for f in fields(codec.cls)]  # type: ignore[arg-type]
+            built, scope = slots_lines(codec.cls, statements, assigned, f"_{i}")
+            env.update(constants, **scope)
+            lines += [*built, f"r{i} = o"]
+            count += codec.count
         else:
-            calls.append(f"_decode_block(data, {tag}, {start}, {end})")
-    fmt.append("HH4x")
+            values.append(f"{end - start + 4}x")
+            lines.append(f"r{i} = _decode_block(data, {tag}, {start}, {end})")
+    prefixes.append("HH4x")
     expected += (CHECKSUM_TAG, _CHECKSUM_BLOCK.size)
-    src = "def decode_all(data):\n    return (\n" + "".join(f"        {c},\n" for c in calls)
-    exec(src + "    )\n", env)  # one call per block, offsets as constants
+    env["_unpack_from"] = struct.Struct("".join(values)).unpack_from
+    results = "".join(f"r{i}, " for i in range(len(tags)))
+    body = ["f = _unpack_from(data, 16)", *lines, f"return ({results})"]
+    exec("def decode_all(data):\n" + "".join(f"    {line}\n" for line in body), env)
     return _Layout(
-        struct.Struct("".join(fmt)).unpack_from,
+        struct.Struct("".join(prefixes)).unpack_from,
         tuple(expected),
         checksum_at,
         tags,
