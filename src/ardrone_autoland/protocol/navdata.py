@@ -1275,9 +1275,6 @@ def _decode_blocks(
 _PARSERS: dict[int, tuple[int, Callable[[bytes, int], NavdataOption | None]]] = {
     tag: (codec.size, codec.parse_from) for tag, codec in _CODECS.items()
 }
-# Typed options whose decode can still refuse a block (Time: microseconds >= 1 s).
-_MAY_REFUSE = frozenset({Time.TAG})
-
 # Typed class -> the tags whose typed value is an instance of it, for option(cls) on a
 # packet not yet decoded. Option decoding cannot fail (every check that raises happens
 # in the walk), so decoding late changes no value and no error.
