@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import struct
+import zlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from enum import IntEnum, IntFlag
@@ -35,7 +36,7 @@ from types import MappingProxyType
 from typing import Any, ClassVar, TypeVar
 
 from ardrone_autoland.errors import NavdataError
-from ardrone_autoland.protocol._slots import slots_constructor
+from ardrone_autoland.protocol._slots import slots_code, slots_function, slots_lines
 
 __all__ = [
     "BOOTSTRAP_SIZE",
@@ -243,6 +244,15 @@ class _Codec:
     size: int  # payload bytes, without the 4-byte prefix
     parse: Callable[[bytes], NavdataOption | None]  # None: not typeable, keep raw
     build: Callable[[Any], bytes]
+    # The same decode, read in place: (packet, payload offset) -> value or None.
+    parse_from: Callable[[bytes, int], NavdataOption | None]
+    # For a packet's one unpack of all its blocks: the struct codes of the payload, how
+    # many values they unpack to, and body(base, suffix) -> the statements that set the
+    # fields of ``o`` from f[base:], and the names they use (suffixed, one set a block).
+    # None for a decode that can refuse a block (Time).
+    fmt: str = ""
+    count: int = 0
+    body: Callable[[int, str], tuple[list[str], dict[str, Any]]] | None = None
 
 
 _CODECS: dict[int, _Codec] = {}
@@ -289,7 +299,10 @@ def _layout(
             plan.append((i, i + n, row, scales.get(name, 0.0), code not in "fd"))
             i += n
 
-        parse = _compile_parse(cls, st, plan)
+        def body(base: int, suffix: str) -> tuple[list[str], dict[str, Any]]:
+            return _layout_body(names, plan, base, suffix)
+
+        parse, parse_from = _compile_parse(cls, st, body)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
@@ -307,47 +320,63 @@ def _layout(
         cls.TAG = tag
         cls.LAYOUT = layout
         cls.SI_SCALES = MappingProxyType(scales)
-        _register(_Codec(cls, st.size, parse, build))
+        _register(_Codec(cls, st.size, parse, build, parse_from, fmt[1:], plan[-1][1], body))
         return cls
 
     return wrap
 
 
-def _compile_parse(
-    cls: type[_T], st: struct.Struct, plan: list[tuple[int, int, int, float, bool]]
-) -> Callable[[bytes], NavdataOption]:
-    """One straight-line parse function for a layout: unpack, scale, build the value.
+def _layout_body(
+    names: tuple[str, ...], plan: list[tuple[int, int, int, float, bool]], base: int, suffix: str
+) -> tuple[list[str], dict[str, Any]]:
+    """The statements that set each field of ``o`` from the unpacked tuple ``f`` (this
+    layout's values start at ``f[base]``), and the scale factors they name.
 
     Each field's expression is the one the table-driven loop used, written out: a scaled
     scalar keeps its wire value when the product is not finite (``x - x == 0`` is False
     just for inf and NaN), a scaled tuple keeps each element whose wire value is not
     finite, so every value and NaN payload is as before.
     """
-    env: dict[str, Any] = {"_unpack": st.unpack, "_make": slots_constructor(cls)}
-    exprs = []
-    for i, (a, b, row, k, _) in enumerate(plan):
+    env: dict[str, Any] = {}
+    statements: list[str] = []
+    for i, (name, (a, b, row, k, _)) in enumerate(zip(names, plan, strict=True)):
+        a, b = a + base, b + base
+        if row == 0 and not k:
+            statements.append(f"o.{name} = f[{a}]")
+            continue
         if k:
-            env[f"_k{i}"] = k
+            env[f"_k{i}{suffix}"] = k
+        kname = f"_k{i}{suffix}"
         if row == 0:
-            exprs.append(f"(x if (x := f[{a}] * _k{i}) - x == 0 else f[{a}])" if k else f"f[{a}]")
+            value = f"(x if (x := f[{a}] * {kname}) - x == 0 else f[{a}])"
         elif row < 0:
             if k:
                 items = "".join(
-                    f"f[{j}] * _k{i} if f[{j}] - f[{j}] == 0 else f[{j}], " for j in range(a, b)
+                    f"f[{j}] * {kname} if f[{j}] - f[{j}] == 0 else f[{j}], " for j in range(a, b)
                 )
-                exprs.append(f"({items})")
+                value = f"({items})"
             else:
-                exprs.append(f"f[{a}:{b}]")
+                value = f"f[{a}:{b}]"
         else:
-            exprs.append("(" + "".join(f"f[{j}:{j + row}], " for j in range(a, b, row)) + ")")
-    src = (
-        "def parse(payload):\n    f = _unpack(payload)\n    return _make(\n"
-        + "".join(f"        {e},\n" for e in exprs)
-        + "    )\n"
+            value = "(" + "".join(f"f[{j}:{j + row}], " for j in range(a, b, row)) + ")"
+        statements.append(f"o.{name} = {value}")
+    return statements, env
+
+
+def _compile_parse(
+    cls: type[_T], st: struct.Struct, body: Callable[[int, str], tuple[list[str], dict[str, Any]]]
+) -> tuple[Callable[[bytes], NavdataOption], Callable[[bytes, int], NavdataOption]]:
+    """Straight-line parse functions for one block: unpack, then build the value.
+    ``parse(payload)`` takes the block's exact payload, ``parse_from(data, offset)`` reads
+    it in place from the packet (no slice)."""
+    statements, env = body(0, "")
+    env.update(_unpack=st.unpack, _unpack_from=st.unpack_from)
+    names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
+    parse = slots_code(cls, "payload", ["f = _unpack(payload)"], statements, names, env)
+    parse_from = slots_code(
+        cls, "data, offset", ["f = _unpack_from(data, offset)"], statements, names, env
     )
-    exec(src, env)  # generated from the layout table above
-    parse: Callable[[bytes], NavdataOption] = env["parse"]
-    return parse
+    return parse, parse_from
 
 
 def _to_wire(si: float, scale: float, integer: bool) -> float:
@@ -1049,30 +1078,37 @@ _TIME_US_BITS = 21
 _TIME_US_MASK = (1 << _TIME_US_BITS) - 1
 
 
-def _parse_demo(payload: bytes) -> NavdataOption:
-    v = _DEMO.unpack(payload)
-    major, minor = v[0] >> 16, v[0] & 0xFFFF
-    ctrl_state: CtrlState | int = _CTRL_STATES.get(major, major)
-    return _make_demo(
-        ctrl_state,
-        minor,
-        v[1],
-        # theta/phi/psi are float millidegrees, altitude int mm, velocities float mm/s.
-        math.radians(v[2] / 1000.0),
-        math.radians(v[3] / 1000.0),
-        math.radians(v[4] / 1000.0),
-        v[5] / 1000.0,
-        v[6] / 1000.0,
-        v[7] / 1000.0,
-        v[8] / 1000.0,
-        v[9],
-        v[10:19],
-        v[19:22],
-        v[22],
-        v[23],
-        v[24:33],
-        v[33:36],
-    )
+# Demo's fields from the unpacked tuple: ctrl_state's high 16 bits are the major state
+# (a CtrlState when known), theta/phi/psi are float millidegrees, altitude int mm,
+# velocities float mm/s.
+def _demo_body(base: int, suffix: str) -> tuple[list[str], dict[str, Any]]:
+    f = [f"f[{base + i}]" for i in range(36)]
+
+    def span(a: int, b: int) -> str:
+        return f"f[{base + a}:{base + b}]"
+
+    values = [
+        f"_states.get({f[0]} >> 16, {f[0]} >> 16)",
+        f"{f[0]} & 0xFFFF",
+        f[1],
+        f"_radians({f[2]} / 1000.0)",
+        f"_radians({f[3]} / 1000.0)",
+        f"_radians({f[4]} / 1000.0)",
+        f"{f[5]} / 1000.0",
+        f"{f[6]} / 1000.0",
+        f"{f[7]} / 1000.0",
+        f"{f[8]} / 1000.0",
+        f[9],
+        span(10, 19),
+        span(19, 22),
+        f[22],
+        f[23],
+        span(24, 33),
+        span(33, 36),
+    ]
+    names = [field.name for field in fields(Demo)]
+    statements = [f"o.{name} = {value}" for name, value in zip(names, values, strict=True)]
+    return statements, {"_states": _CTRL_STATES, "_radians": math.radians}
 
 
 def _build_demo(d: Demo) -> bytes:
@@ -1100,6 +1136,15 @@ def _build_demo(d: Demo) -> bytes:
 
 def _parse_time(payload: bytes) -> NavdataOption | None:
     (raw,) = _TIME.unpack(payload)
+    return _time_value(raw)
+
+
+def _parse_time_from(data: bytes, offset: int) -> NavdataOption | None:
+    (raw,) = _TIME.unpack_from(data, offset)
+    return _time_value(raw)
+
+
+def _time_value(raw: int) -> NavdataOption | None:
     seconds, micros = raw >> _TIME_US_BITS, raw & _TIME_US_MASK
     if micros >= 1_000_000:
         # 21 bits can hold up to 2.1 s of microseconds; such a value has no unique float
@@ -1121,10 +1166,21 @@ def _build_time(t: Time) -> bytes:
 
 
 _CTRL_STATES: dict[int, CtrlState] = {int(s): s for s in CtrlState}
-_make_demo = slots_constructor(Demo)
-_make_time = slots_constructor(Time)
-_register(_Codec(Demo, _DEMO.size, _parse_demo, _build_demo))
-_register(_Codec(Time, _TIME.size, _parse_time, _build_time))
+_parse_demo, _parse_demo_from = _compile_parse(Demo, _DEMO, _demo_body)
+_make_time = slots_function(Time, "time_s", [], ["time_s"])
+_register(
+    _Codec(
+        Demo,
+        _DEMO.size,
+        _parse_demo,
+        _build_demo,
+        _parse_demo_from,
+        _DEMO.format[1:],
+        36,
+        _demo_body,
+    )
+)
+_register(_Codec(Time, _TIME.size, _parse_time, _build_time, _parse_time_from))
 
 OPTION_TYPES: Mapping[int, type[NavdataOption]] = MappingProxyType(
     {tag: codec.cls for tag, codec in sorted(_CODECS.items())}
@@ -1177,23 +1233,48 @@ class Navdata:
 
 def checksum(data: bytes) -> int:
     """The navdata checksum: the 32-bit unsigned sum of every byte."""
-    return sum(data) & _U32
+    return _byte_sum(data, len(data)) & _U32
 
 
-def _parse_option(tag: int, payload: bytes) -> NavdataOption:
+# sum() takes one Python int per byte; zlib's adler32 adds the bytes in C, and the low
+# half of an adler32 started at 0 is their sum mod 65521: exact for up to 256 bytes
+# (256 * 255 < 65521), so a packet is summed 256 bytes at a time.
+_ADLER_CHUNK = 256
+
+
+def _byte_sum(data: bytes, end: int) -> int:
+    """The sum of the bytes of ``data[:end]``."""
+    if end <= _ADLER_CHUNK:
+        return _adler32(data[:end], 0) & 0xFFFF
+    total = 0
+    last = end - _ADLER_CHUNK
+    for start in range(0, last, _ADLER_CHUNK):
+        total += _adler32(data[start : start + _ADLER_CHUNK], 0) & 0xFFFF
+    # The last chunk ends at `end` and starts where the loop stopped (it may be short).
+    tail = (last + _ADLER_CHUNK - 1) // _ADLER_CHUNK * _ADLER_CHUNK
+    return total + (_adler32(data[tail:end], 0) & 0xFFFF)
+
+
+def _decode_block(data: bytes, tag: int, start: int, end: int) -> NavdataOption:
+    """The value of the block whose payload is ``data[start:end]``."""
     entry = _PARSERS.get(tag)
-    if entry is not None and len(payload) == entry[0]:
-        value = entry[1](payload)
+    if entry is not None and end - start == entry[0]:
+        value = entry[1](data, start)
         if value is not None:
             return value
-    return RawOption(tag, payload)
+    return RawOption(tag, data[start:end])
 
 
-# tag -> (payload size, parse), so the per-block decode does one lookup.
-_PARSERS: dict[int, tuple[int, Callable[[bytes], NavdataOption | None]]] = {
-    tag: (codec.size, codec.parse) for tag, codec in _CODECS.items()
+def _decode_blocks(
+    data: bytes, tags: tuple[int, ...], starts: tuple[int, ...], ends: tuple[int, ...]
+) -> tuple[NavdataOption, ...]:
+    return tuple([_decode_block(data, *block) for block in zip(tags, starts, ends, strict=True)])
+
+
+# tag -> (payload size, parse in place), so the per-block decode does one lookup.
+_PARSERS: dict[int, tuple[int, Callable[[bytes, int], NavdataOption | None]]] = {
+    tag: (codec.size, codec.parse_from) for tag, codec in _CODECS.items()
 }
-
 # Typed class -> the tags whose typed value is an instance of it, for option(cls) on a
 # packet not yet decoded. Option decoding cannot fail (every check that raises happens
 # in the walk), so decoding late changes no value and no error.
@@ -1209,15 +1290,25 @@ class _ParsedNavdata(Navdata):
     decoded on first use (``options`` all at once; ``demo`` / ``option(cls)`` just the
     block asked for). Equal to, hashed, printed and pickled as the eager ``Navdata``."""
 
-    __slots__ = ("_blocks",)
-    _blocks: list[tuple[int, bytes]]
+    # The packet, each block's tag and payload bounds, and the layout's own decoder of
+    # every block at once (None for a layout not in the cache).
+    __slots__ = ("_data", "_decode_all", "_ends", "_starts", "_tags")
+    _data: bytes
+    _tags: tuple[int, ...]
+    _starts: tuple[int, ...]
+    _ends: tuple[int, ...]
+    _decode_all: Callable[[bytes], tuple[NavdataOption, ...]] | None
 
     @property
     def options(self) -> tuple[NavdataOption, ...]:
         try:
             opts: tuple[NavdataOption, ...] = _OPTIONS_SLOT.__get__(self, Navdata)
         except AttributeError:
-            opts = tuple([_parse_option(tag, payload) for tag, payload in self._blocks])
+            decode_all = self._decode_all
+            if decode_all is not None:
+                opts = decode_all(self._data)
+            else:
+                opts = _decode_blocks(self._data, self._tags, self._starts, self._ends)
             _OPTIONS_SLOT.__set__(self, opts)
         return opts
 
@@ -1233,9 +1324,10 @@ class _ParsedNavdata(Navdata):
             try:
                 _OPTIONS_SLOT.__get__(self, Navdata)
             except AttributeError:  # not decoded yet: decode only the candidate blocks
-                for tag, payload in self._blocks:
+                data = self._data
+                for tag, start, end in zip(self._tags, self._starts, self._ends, strict=True):
                     if tag in tags:
-                        opt = _parse_option(tag, payload)
+                        opt = _decode_block(data, tag, start, end)
                         if isinstance(opt, cls):
                             return opt
                 return None
@@ -1268,11 +1360,79 @@ class _ParsedNavdata(Navdata):
 _SET_STATE = Navdata.__dict__["state"].__set__
 _SET_SEQUENCE = Navdata.__dict__["sequence"].__set__
 _SET_VISION_FLAG = Navdata.__dict__["vision_flag"].__set__
-_SET_BLOCKS = _ParsedNavdata.__dict__["_blocks"].__set__
+_SET_DATA = _ParsedNavdata.__dict__["_data"].__set__
+_SET_TAGS = _ParsedNavdata.__dict__["_tags"].__set__
+_SET_STARTS = _ParsedNavdata.__dict__["_starts"].__set__
+_SET_ENDS = _ParsedNavdata.__dict__["_ends"].__set__
+_SET_DECODE_ALL = _ParsedNavdata.__dict__["_decode_all"].__set__
 # DroneState(x) costs a microsecond (enum flag machinery); a drone repeats a handful of
 # state words, so remember them (bounded: random input cannot grow it without limit).
 _STATES: dict[int, DroneState] = {}
 _MAX_STATES = 1024
+
+
+@dataclass(frozen=True, slots=True)
+class _Layout:
+    """The block layout of the packets of one length, as the walk found it: a packet of
+    that length whose every tag/size prefix reads the same takes the same walk, so one
+    unpack and one compare replace it."""
+
+    prefixes: Callable[[bytes, int], tuple[Any, ...]]  # unpack_from(packet, 16)
+    expected: tuple[int, ...]  # tag, size of each block, then CHECKSUM_TAG, 8
+    checksum_at: int
+    tags: tuple[int, ...]
+    starts: tuple[int, ...]
+    ends: tuple[int, ...]
+    decode_all: Callable[[bytes], tuple[NavdataOption, ...]]
+
+
+# Packet length -> the layout first seen at that length. A drone sends a few lengths
+# (bootstrap, demo, full); bounded, so random input cannot grow it without limit.
+_LAYOUTS: dict[int, _Layout] = {}
+_MAX_LAYOUTS = 64
+
+
+def _compile_layout(
+    tags: tuple[int, ...], starts: tuple[int, ...], ends: tuple[int, ...], checksum_at: int
+) -> _Layout:
+    prefixes = ["<"]
+    expected: list[int] = []
+    # decode_all: one unpack of every typed block's payload (the prefixes and the other
+    # blocks skipped as pad bytes), then each value built from its part of the tuple.
+    values = ["<"]
+    count = 0
+    lines: list[str] = []
+    env: dict[str, Any] = {"_decode_block": _decode_block}
+    for i, (tag, start, end) in enumerate(zip(tags, starts, ends, strict=True)):
+        prefixes.append(f"HH{end - start}x")
+        expected += (tag, end - start + 4)
+        codec = _CODECS.get(tag)
+        if codec is not None and end - start == codec.size and codec.body is not None:
+            values.append(f"4x{codec.fmt}")
+            statements, constants = codec.body(count, f"_{i}")
+            assigned = [f.name for f in fields(codec.cls)]  # type: ignore[arg-type]
+            built, scope = slots_lines(codec.cls, statements, assigned, f"_{i}")
+            env.update(constants, **scope)
+            lines += [*built, f"r{i} = o"]
+            count += codec.count
+        else:
+            values.append(f"{end - start + 4}x")
+            lines.append(f"r{i} = _decode_block(data, {tag}, {start}, {end})")
+    prefixes.append("HH4x")
+    expected += (CHECKSUM_TAG, _CHECKSUM_BLOCK.size)
+    env["_unpack_from"] = struct.Struct("".join(values)).unpack_from
+    results = "".join(f"r{i}, " for i in range(len(tags)))
+    body = ["f = _unpack_from(data, 16)", *lines, f"return ({results})"]
+    exec("def decode_all(data):\n" + "".join(f"    {line}\n" for line in body), env)
+    return _Layout(
+        struct.Struct("".join(prefixes)).unpack_from,
+        tuple(expected),
+        checksum_at,
+        tags,
+        starts,
+        ends,
+        env["decode_all"],
+    )
 
 
 def parse_navdata(data: bytes) -> Navdata:
@@ -1281,6 +1441,8 @@ def parse_navdata(data: bytes) -> Navdata:
     The header, every block's size and the checksum are checked here; the option values
     are decoded when first used (see :class:`Navdata`), which cannot fail.
     """
+    if type(data) is not bytes:
+        data = bytes(data)  # decoded later: from a copy the caller cannot change
     n = len(data)
     if n < BOOTSTRAP_SIZE:
         raise NavdataError(
@@ -1289,8 +1451,41 @@ def parse_navdata(data: bytes) -> Navdata:
     magic, state, sequence, vision_flag = _HEADER.unpack_from(data, 0)
     if magic != NAVDATA_MAGIC:
         raise NavdataError(f"bad navdata magic 0x{magic:08x}, expected 0x{NAVDATA_MAGIC:08x}")
-    blocks: list[tuple[int, bytes]] = []
-    append = blocks.append
+    layout = _LAYOUTS.get(n)
+    if layout is not None and layout.prefixes(data, 16) == layout.expected:
+        offset = layout.checksum_at
+        _check_sum(data, offset)
+        tags, starts, ends = layout.tags, layout.starts, layout.ends
+        decode_all: Callable[[bytes], tuple[NavdataOption, ...]] | None = layout.decode_all
+    else:
+        tags, starts, ends, offset = _walk(data, n)
+        decode_all = None
+        if layout is None and len(_LAYOUTS) < _MAX_LAYOUTS:
+            layout = _LAYOUTS[n] = _compile_layout(tags, starts, ends, offset)
+            decode_all = layout.decode_all
+    flags = _STATES.get(state)
+    if flags is None:
+        flags = DroneState(state)
+        if len(_STATES) < _MAX_STATES:
+            _STATES[state] = flags
+    nav = _NEW(_ParsedNavdata)
+    _SET_STATE(nav, flags)
+    _SET_SEQUENCE(nav, sequence)
+    _SET_VISION_FLAG(nav, vision_flag)
+    _SET_DATA(nav, data)
+    _SET_TAGS(nav, tags)
+    _SET_STARTS(nav, starts)
+    _SET_ENDS(nav, ends)
+    _SET_DECODE_ALL(nav, decode_all)
+    return nav
+
+
+def _walk(data: bytes, n: int) -> tuple[tuple[int, ...], tuple[int, ...], tuple[int, ...], int]:
+    """Walk the option blocks by their size fields and check the checksum block: each
+    block's tag and payload bounds, and the checksum block's offset."""
+    tags: list[int] = []
+    starts: list[int] = []
+    ends: list[int] = []
     unpack_prefix = _PREFIX.unpack_from
     offset = 16  # _HEADER.size
     while True:
@@ -1308,32 +1503,30 @@ def parse_navdata(data: bytes) -> Navdata:
         if tag == CHECKSUM_TAG:
             if size != _CHECKSUM_BLOCK.size:
                 raise NavdataError(f"navdata checksum block has size {size}, expected 8")
-            (expected,) = _U32_LE.unpack_from(data, offset + 4)
-            computed = checksum(data[:offset])
-            if expected != computed:
-                raise NavdataError(
-                    f"navdata checksum mismatch: packet says {expected}, computed {computed}"
-                )
+            _check_sum(data, offset)
             if end != n:
                 raise NavdataError(f"{n - end} bytes after the navdata checksum block")
             break
-        append((tag, data[offset + 4 : end]))
+        tags.append(tag)
+        starts.append(offset + 4)
+        ends.append(end)
         offset = end
-    flags = _STATES.get(state)
-    if flags is None:
-        flags = DroneState(state)
-        if len(_STATES) < _MAX_STATES:
-            _STATES[state] = flags
-    nav = _NEW(_ParsedNavdata)
-    _SET_STATE(nav, flags)
-    _SET_SEQUENCE(nav, sequence)
-    _SET_VISION_FLAG(nav, vision_flag)
-    _SET_BLOCKS(nav, blocks)
-    return nav
+    return tuple(tags), tuple(starts), tuple(ends), offset
+
+
+def _check_sum(data: bytes, offset: int) -> None:
+    """Check the checksum block at ``offset`` against the bytes before it."""
+    (expected,) = _U32_LE.unpack_from(data, offset + 4)
+    computed = _byte_sum(data, offset) & _U32
+    if expected != computed:
+        raise NavdataError(
+            f"navdata checksum mismatch: packet says {expected}, computed {computed}"
+        )
 
 
 _NEW = object.__new__
 _U32_LE = struct.Struct("<I")
+_adler32 = zlib.adler32
 
 
 def _build_option(option: NavdataOption) -> bytes:
