@@ -4,6 +4,7 @@ Dask, --sweep, --randomize."""
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -31,17 +32,40 @@ def _report(tmp_path: Path, args: list[str], name: str = "r.json") -> dict[str, 
     return report
 
 
+def _same(a: Any, b: Any) -> bool:
+    """Equal, floats to 1e-9 relative: the stored reports were taken on another CPU, whose
+    libm and numpy kernels may round the last bit differently (seen: 1e-16 in a bias)."""
+    if isinstance(a, float) or isinstance(b, float):
+        return (
+            isinstance(a, int | float)
+            and isinstance(b, int | float)
+            and (math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12))
+        )
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
+
+
+def test_same_is_strict_beyond_rounding() -> None:
+    assert _same({"a": [1.0, 2]}, {"a": [1.0 + 1e-15, 2]})
+    assert not _same({"a": [1.0, 2]}, {"a": [1.0001, 2]})
+    assert not _same({"a": [1.0]}, {"a": [1.0, 2]})
+    assert not _same({"a": "x"}, {"a": "y"})
+
+
 def test_no_new_option_gives_the_results_of_before(tmp_path: Path) -> None:
     expected = json.loads((DATA / "expected_seed7_2s.json").read_text())
     report = _report(tmp_path, ["--trials", "1", "--seed", "7", "--max-time-s", "2"])
-    assert report["per_trial"] == expected["per_trial"]
+    assert _same(report["per_trial"], expected["per_trial"])
 
 
 @pytest.mark.slow
 def test_a_whole_default_landing_is_the_one_of_before(tmp_path: Path) -> None:
     expected = json.loads((DATA / "expected_seed0_full.json").read_text())
     report = _report(tmp_path, ["--trials", "1", "--seed", "0"])
-    assert report["per_trial"] == expected["per_trial"]
+    assert _same(report["per_trial"], expected["per_trial"])
     assert report["per_trial"][0]["success"]
 
 
