@@ -133,11 +133,11 @@ def test_scaled_values_that_overflow_keep_the_old_rules() -> None:
     # element becomes inf (the rules the table-driven parser had, kept byte for byte).
     big = 3.0e38
     payload = struct.pack("<fH3f3f3I", big, 1, big, 0.0, 0.0, big, 0.0, 0.0, 1, 2, 3)
-    phys = nd._CODECS[3].parse(payload)
+    phys = nd._CODECS[3].parse_from(payload, 0)
     assert isinstance(phys, nd.PhysMeasures)
     assert phys.accs_temp_c == pytest.approx(big, rel=1e-6)  # unscaled field
     assert phys.phys_accs_m_s2[0] == pytest.approx(big * 9.80665e-3, rel=1e-6)
     assert phys.phys_gyros_rad_s[0] == pytest.approx(math.radians(big), rel=1e-6)
     nan_payload = struct.pack("<2i", 0, 0)
-    euler = nd._CODECS[5].parse(nan_payload)
+    euler = nd._CODECS[5].parse_from(nan_payload, 0)
     assert euler == nd.EulerAngles(0.0, 0.0)

@@ -242,9 +242,9 @@ _Opt = TypeVar("_Opt", bound=NavdataOption)
 class _Codec:
     cls: type[NavdataOption]
     size: int  # payload bytes, without the 4-byte prefix
-    parse: Callable[[bytes], NavdataOption | None]  # None: not typeable, keep raw
     build: Callable[[Any], bytes]
-    # The same decode, read in place: (packet, payload offset) -> value or None.
+    # The decode, read in place: (packet, payload offset) -> value, or None when the
+    # payload is not typeable (the block is kept raw).
     parse_from: Callable[[bytes, int], NavdataOption | None]
     # For a packet's one unpack of all its blocks: the struct codes of the payload, how
     # many values they unpack to, and body(base, suffix) -> the statements that set the
@@ -302,7 +302,7 @@ def _layout(
         def body(base: int, suffix: str) -> tuple[list[str], dict[str, Any]]:
             return _layout_body(names, plan, base, suffix)
 
-        parse, parse_from = _compile_parse(cls, st, body)
+        parse_from = _compile_parse(cls, st, body)
 
         def build(option: Any) -> bytes:
             flat: list[Any] = []
@@ -320,7 +320,7 @@ def _layout(
         cls.TAG = tag
         cls.LAYOUT = layout
         cls.SI_SCALES = MappingProxyType(scales)
-        _register(_Codec(cls, st.size, parse, build, parse_from, fmt[1:], plan[-1][1], body))
+        _register(_Codec(cls, st.size, build, parse_from, fmt[1:], plan[-1][1], body))
         return cls
 
     return wrap
@@ -365,18 +365,15 @@ def _layout_body(
 
 def _compile_parse(
     cls: type[_T], st: struct.Struct, body: Callable[[int, str], tuple[list[str], dict[str, Any]]]
-) -> tuple[Callable[[bytes], NavdataOption], Callable[[bytes, int], NavdataOption]]:
-    """Straight-line parse functions for one block: unpack, then build the value.
-    ``parse(payload)`` takes the block's exact payload, ``parse_from(data, offset)`` reads
-    it in place from the packet (no slice)."""
+) -> Callable[[bytes, int], NavdataOption]:
+    """The straight-line parse function of one block, ``parse_from(data, offset)``: unpack
+    the payload in place from the packet (no slice), then build the value."""
     statements, env = body(0, "")
-    env.update(_unpack=st.unpack, _unpack_from=st.unpack_from)
+    env.update(_unpack_from=st.unpack_from)
     names = [f.name for f in fields(cls)]  # type: ignore[arg-type]
-    parse = slots_code(cls, "payload", ["f = _unpack(payload)"], statements, names, env)
-    parse_from = slots_code(
+    return slots_code(
         cls, "data, offset", ["f = _unpack_from(data, offset)"], statements, names, env
     )
-    return parse, parse_from
 
 
 def _to_wire(si: float, scale: float, integer: bool) -> float:
@@ -1112,7 +1109,7 @@ def _demo_body(base: int, suffix: str) -> tuple[list[str], dict[str, Any]]:
 
 
 def _build_demo(d: Demo) -> bytes:
-    # The float32 cast on the wire makes these exact inverses of _parse_demo: the
+    # The float32 cast on the wire makes these exact inverses of _demo_body: the
     # double-precision error of radians/degrees is far below half a float32 ulp.
     return _DEMO.pack(
         (int(d.ctrl_state) << 16) | d.ctrl_minor,
@@ -1134,17 +1131,8 @@ def _build_demo(d: Demo) -> bytes:
     )
 
 
-def _parse_time(payload: bytes) -> NavdataOption | None:
-    (raw,) = _TIME.unpack(payload)
-    return _time_value(raw)
-
-
 def _parse_time_from(data: bytes, offset: int) -> NavdataOption | None:
     (raw,) = _TIME.unpack_from(data, offset)
-    return _time_value(raw)
-
-
-def _time_value(raw: int) -> NavdataOption | None:
     seconds, micros = raw >> _TIME_US_BITS, raw & _TIME_US_MASK
     if micros >= 1_000_000:
         # 21 bits can hold up to 2.1 s of microseconds; such a value has no unique float
@@ -1166,13 +1154,12 @@ def _build_time(t: Time) -> bytes:
 
 
 _CTRL_STATES: dict[int, CtrlState] = {int(s): s for s in CtrlState}
-_parse_demo, _parse_demo_from = _compile_parse(Demo, _DEMO, _demo_body)
+_parse_demo_from = _compile_parse(Demo, _DEMO, _demo_body)
 _make_time = slots_function(Time, "time_s", [], ["time_s"])
 _register(
     _Codec(
         Demo,
         _DEMO.size,
-        _parse_demo,
         _build_demo,
         _parse_demo_from,
         _DEMO.format[1:],
@@ -1180,7 +1167,7 @@ _register(
         _demo_body,
     )
 )
-_register(_Codec(Time, _TIME.size, _parse_time, _build_time, _parse_time_from))
+_register(_Codec(Time, _TIME.size, _build_time, _parse_time_from))
 
 OPTION_TYPES: Mapping[int, type[NavdataOption]] = MappingProxyType(
     {tag: codec.cls for tag, codec in sorted(_CODECS.items())}
@@ -1250,7 +1237,8 @@ def _byte_sum(data: bytes, end: int) -> int:
     last = end - _ADLER_CHUNK
     for start in range(0, last, _ADLER_CHUNK):
         total += _adler32(data[start : start + _ADLER_CHUNK], 0) & 0xFFFF
-    # The last chunk ends at `end` and starts where the loop stopped (it may be short).
+    # The last chunk ends at `end` and starts where the loop stopped (it may be short);
+    # no min() per chunk in the loop: that cost 5 % of a full packet's decode.
     tail = (last + _ADLER_CHUNK - 1) // _ADLER_CHUNK * _ADLER_CHUNK
     return total + (_adler32(data[tail:end], 0) & 0xFFFF)
 
