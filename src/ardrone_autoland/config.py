@@ -423,6 +423,7 @@ _RULES_BY_NAME: dict[str, _Check] = {
     "min_speed_m_s": _non_negative,
     "settle_speed_m_s": _positive,
     "hold_kp": _non_negative,
+    "model_hover_gain_per_s": _positive,
     "hold_velocity_kp": _non_negative,
     "hold_max_speed_m_s": _positive,
     "wind_center_speed_m_s": _positive,

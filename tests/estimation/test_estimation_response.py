@@ -13,7 +13,7 @@ P = r.ResponseParams()
 def _flight(
     latency_s: float,
     tau_s: float = 0.12,
-    gain_rad: float = 0.21,
+    gain_rad: float | tuple[float, float] = 0.21,
     seconds: float = 5.0,
     change_prob: float = 0.15,
     hover_from_s: float | None = None,
@@ -42,7 +42,7 @@ def _flight(
                 acting = c
         hovering = hover_from_s is not None and t - latency_s >= hover_from_s
         wobble = 0.05 * np.sin(np.array([9.0, 11.0]) * t)  # the firmware's own braking
-        target = wobble if hovering else np.array(acting) * gain_rad + 0.004
+        target = wobble if hovering else np.array(acting) * np.asarray(gain_rad) + 0.004
         att += (target - att) * dt / tau_s
         if t >= next_nav:
             noisy = att + rng.normal(0.0, 0.002, 2)
@@ -60,6 +60,13 @@ def test_fits_the_command_latency(latency_s: float) -> None:
     assert e.latency_s + e.time_constant_s == pytest.approx(latency_s + 0.12, abs=0.04)
     assert e.latency_s == pytest.approx(latency_s, abs=0.04)
     assert abs(e.gain_rad[0]) == pytest.approx(0.21, rel=0.1)
+
+
+def test_axes_that_disagree_are_not_a_drone() -> None:
+    # Roll and pitch share euler_angle_max: a pitch gain at a third of the roll's is a
+    # fit to noise, and a controller trusting it would divide by it.
+    assert r.estimate_response(_flight(0.2, gain_rad=(0.21, 0.07)), P) is None
+    assert r.estimate_response(_flight(0.2, gain_rad=(0.21, 0.18)), P) is not None
 
 
 def test_steady_commands_tell_nothing() -> None:

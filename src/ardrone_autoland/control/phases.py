@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from ardrone_autoland.control.pid import ALTITUDE_PID, YAW_PID, PidConfig, PidState
+from ardrone_autoland.control.predict import SentCommand
 from ardrone_autoland.control.slicing import SlicingConfig, SlicingState
 from ardrone_autoland.control.types import AbortReason, Observation, Phase
 from ardrone_autoland.geometry import wrap_angle
@@ -137,6 +138,14 @@ class ControllerConfig:
     reference_delay_s: float = 0.3
     estimate_delay_s: float = 0.05
     model_drag_per_s: float = 0.58
+    # The hold acts on the estimate predicted over the measured delay from the commands
+    # already sent (control/predict.py); the model's hover is the firmware's velocity
+    # hold at model_hover_gain_per_s.
+    predict_delay: bool = False
+    model_hover_gain_per_s: float = 3.2
+    # Progressive commands add the tilt that cancels the trim error once the flight has
+    # measured it (Observation.response.trim_rad); the velocity integral starts over then.
+    learn_trim: bool = False
     fall_time_s: float = 0.2
     # Wind: when a halting slot times out (the drone's own hover cannot stop it) or more
     # than max_slots slots have not centred the drone, centre and hold with the velocity
@@ -175,6 +184,8 @@ class ControllerState:
     gate_since_s: float | None = None  # DESCEND reached the gate altitude at this time
     gusty: bool = False  # the descent was pushed off the centre: stiffer hold from now on
     committed_s: float | None = None  # passed the gate then: the descent goes on to touchdown
+    sent: tuple[SentCommand, ...] = ()  # the commands of the last delay, oldest first
+    trim_applied: bool = False  # the measured trim is in the commands
 
     @property
     def done(self) -> bool:

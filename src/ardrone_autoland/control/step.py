@@ -24,6 +24,7 @@ from ardrone_autoland.control.phases import (
     yaw_error,
 )
 from ardrone_autoland.control.pid import PidState, pid_update
+from ardrone_autoland.control.predict import SentCommand, keep_s, predict_ahead
 from ardrone_autoland.control.robust import delay_scale, velocity_gain_limit
 from ardrone_autoland.control.slicing import slicing_update
 from ardrone_autoland.control.types import (
@@ -34,7 +35,7 @@ from ardrone_autoland.control.types import (
     Observation,
     Phase,
 )
-from ardrone_autoland.geometry import world_to_heading
+from ardrone_autoland.geometry import heading_to_world, world_to_heading
 
 
 def _clamp(v: float, limit: float) -> float:
@@ -95,13 +96,20 @@ def _move(
     state: ControllerState,
     *,
     integrate: bool = True,
+    feedback_m_s: tuple[float, float] | None = None,
 ) -> tuple[Command, ControllerState]:
     """Progressive command tracking ``v_des`` (world) with the PI velocity loop.
 
     The integral learns only while holding still (``integrate``): while accelerating
-    into a slot or an approach, the velocity error is the manoeuvre, not a bias.
+    into a slot or an approach, the velocity error is the manoeuvre, not a bias. The
+    proportional term acts on ``feedback_m_s`` when given (the velocity predicted over
+    the delay), the integral on the estimate: it learns what the drone really does.
     """
     vx, vy, _ = obs.estimate.velocity_m_s
+    trim = _trim_world(obs, config)
+    if trim is not None and not state.trim_applied:
+        # The trim was measured: it replaces what the integral had learned of it so far.
+        state = replace(state, velocity_integral=(0.0, 0.0), trim_applied=True)
     bx, by = state.velocity_integral
     # Only once the wind has been detected (see adaptive_halt): without wind, the
     # integral would mostly learn the optical-flow bias of the velocity estimate.
@@ -127,8 +135,71 @@ def _move(
         obs.response, config.gain_margin, config.estimate_delay_s, config.model_drag_per_s
     )
     kp = min(kp, limit)
-    roll, pitch = velocity_to_tilt(v_des, (vx, vy), obs.estimate.yaw_rad, config, (bx, by), kp)
+    feedback = (vx, vy) if feedback_m_s is None else feedback_m_s
+    tx, ty = (0.0, 0.0) if trim is None else trim
+    bias = (bx + tx, by + ty)
+    roll, pitch = velocity_to_tilt(v_des, feedback, obs.estimate.yaw_rad, config, bias, kp)
     return Command.move(roll, pitch, gaz, yaw), replace(state, velocity_integral=(bx, by))
+
+
+def _trim_world(obs: Observation, config: ControllerConfig) -> tuple[float, float] | None:
+    """The world-frame PCMD tilt that cancels the measured trim error (None: not known)."""
+    r = obs.response
+    if not config.learn_trim or r is None or r.trim_rad is None or r.tilt_gain_rad <= 0.0:
+        return None
+    forward, right = r.trim_rad
+    # Forward acceleration is -g gain pitch + g trim: pitch = trim / gain cancels it. No
+    # more authority than the integral has, whatever the fit says.
+    lim = config.velocity_integral_limit
+    roll = _clamp(-right / r.tilt_gain_rad, lim)
+    pitch = _clamp(forward / r.tilt_gain_rad, lim)
+    return heading_to_world(-pitch, roll, obs.estimate.yaw_rad)
+
+
+def _predicted(state: ControllerState, obs: Observation, config: ControllerConfig) -> Observation:
+    """``obs`` with the horizontal estimate predicted to when a command sent now acts
+    (unchanged until the drone's response has been measured, or with ``predict_delay``
+    off)."""
+    if not config.predict_delay or obs.response is None:
+        return obs
+    e = obs.estimate
+    (x, y), (vx, vy) = predict_ahead(
+        (e.position_m[0], e.position_m[1]),
+        (e.velocity_m_s[0], e.velocity_m_s[1]),
+        obs.time_s,
+        state.sent,
+        obs.response,
+        extra_delay_s=config.estimate_delay_s,
+        drag_per_s=config.model_drag_per_s,
+        hover_gain_per_s=config.model_hover_gain_per_s,
+    )
+    estimate = replace(
+        e, position_m=(x, y, e.position_m[2]), velocity_m_s=(vx, vy, e.velocity_m_s[2])
+    )
+    return replace(obs, estimate=estimate)
+
+
+def _remember(
+    state: ControllerState, obs: Observation, command: Command, config: ControllerConfig
+) -> ControllerState:
+    """Keep the commands sent over the last delay, for :func:`_predicted`."""
+    if not config.predict_delay:
+        return state
+    if command.land or command.emergency:
+        return replace(state, sent=())
+    if command.hover:
+        sent = SentCommand(obs.time_s, (0.0, 0.0), hover=True)
+    else:
+        wx, wy = heading_to_world(-command.pitch, command.roll, obs.estimate.yaw_rad)
+        bx, by = state.velocity_integral
+        tx, ty = _trim_world(obs, config) or (0.0, 0.0)
+        sent = SentCommand(obs.time_s, (wx - bx - tx, wy - by - ty))
+    cutoff = obs.time_s - keep_s(obs.response, config.estimate_delay_s)
+    kept = state.sent
+    # The newest command older than the cutoff still acts at the cutoff: keep it.
+    while len(kept) > 1 and kept[1].time_s <= cutoff:
+        kept = kept[1:]
+    return replace(state, sent=(*kept, sent))
 
 
 def _altitude(
@@ -211,8 +282,10 @@ def _command(
         return _move(v_cmd, obs, config, 0.0, 0.0, state, integrate=False)
     yaw, yp = _yaw_command(state, obs, config)
     state = replace(state, yaw_pid=yp)
+    ahead = _predicted(state, obs, config)
+    feedback = (ahead.estimate.velocity_m_s[0], ahead.estimate.velocity_m_s[1])
     if phase is Phase.ALIGN:
-        return _move(_hold(obs, config), obs, config, 0.0, yaw, state)
+        return _move(_hold(ahead, config), obs, config, 0.0, yaw, state, feedback_m_s=feedback)
     # DESCEND: never climbs.
     gaz, ap = _altitude(state, obs, config.descend_setpoint_m, config)
     gaz = min(0.0, gaz, -config.min_descent_gaz)
@@ -256,7 +329,7 @@ def _command(
             gaz = 0.0  # wait at the gate until the landing point is tight
     if aligned:
         yaw = 0.0
-    return _move(_hold(obs, config), obs, config, gaz, yaw, state)
+    return _move(_hold(ahead, config), obs, config, gaz, yaw, state, feedback_m_s=feedback)
 
 
 def _sunk_to(obs: Observation, config: ControllerConfig) -> float:
@@ -284,4 +357,5 @@ def step(
         return (LAND_COMMAND if state.phase.terminal else HOVER_COMMAND), state
     state = transition(state, observation, config)
     command, state = _command(state, observation, config)
+    state = _remember(state, observation, command, config)
     return command, replace(state, last_time_s=observation.time_s)

@@ -78,6 +78,9 @@ class LoopResponse:
     latency_s: float
     time_constant_s: float
     tilt_gain_rad: float
+    # (forward, right) tilt-equivalent of the acceleration the commands do not explain:
+    # the trim error (estimation/trim.py); None until measured.
+    trim_rad: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -44,6 +44,9 @@ class ResponseParams:
     min_samples: int = 30
     min_contrast: float = 0.02
     resolution_s: float = 0.04
+    # Roll and pitch share the firmware's euler_angle_max: axes whose gains differ by more
+    # than this factor are a fit to noise (seen: 0.03 against 0.2 rad per unit), not a drone.
+    max_gain_ratio: float = 1.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -177,6 +180,9 @@ def estimate_response(samples: ResponseSamples, params: ResponseParams) -> Respo
         a_mat = np.stack([preds[axis][li, ok_row], np.ones(int(ok_row.sum()))], axis=1)
         sol, *_ = np.linalg.lstsq(a_mat, measured[ok_row, axis], rcond=None)
         gains.append(float(sol[0]))
+    low, high = sorted(abs(g) for g in gains)
+    if high <= 0.0 or low * params.max_gain_ratio < high:
+        return None
     tau = params.time_constants_s[ti]
     lag = float(lags[li])
     return ResponseEstimate(max(0.0, lag), tau, (gains[0], gains[1]), contrast, int(ok_row.sum()))

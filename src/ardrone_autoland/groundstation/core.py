@@ -37,6 +37,7 @@ from ardrone_autoland.control.types import LoopResponse
 from ardrone_autoland.estimation import Estimate, EstimatorParams, NavReading, estimate_at
 from ardrone_autoland.estimation import latency as lat
 from ardrone_autoland.estimation import response as resp
+from ardrone_autoland.estimation import trim as trim_mod
 from ardrone_autoland.estimation.fusion import world_velocity
 from ardrone_autoland.geometry import world_to_heading
 from ardrone_autoland.groundstation.selection import attitude_at, select_observation
@@ -254,6 +255,10 @@ class GroundStation:
         self._response_samples = resp.ResponseSamples()
         self._response_params = resp.ResponseParams()
         self._next_response_fit_s = -math.inf
+        # Heading-frame navdata velocities, for the trim fit (estimation/trim.py).
+        self.trim_estimate: trim_mod.TrimEstimate | None = None
+        self._trim_velocities: tuple[tuple[float, float, float], ...] = ()
+        self._trim_params = trim_mod.TrimParams()
 
     # -- outputs --------------------------------------------------------------------------
 
@@ -336,6 +341,15 @@ class GroundStation:
                     reading.phi_rad,
                     reading.theta_rad,
                     self._response_params,
+                )
+                # The readings as the filter fuses them: less the learned flow bias.
+                bf, br = self.pilot.estimator.flow_bias_m_s
+                self._trim_velocities = trim_mod.add_velocity(
+                    self._trim_velocities,
+                    reading.time_s,
+                    reading.vx_m_s - bf,
+                    reading.vy_m_s - br,
+                    self._trim_params,
                 )
             if self.config.mission.measure_video_latency:
                 v = world_velocity(reading, 0.0)
@@ -731,7 +745,33 @@ class GroundStation:
         previous = self.response_estimate
         self.response_estimate = estimate
         gain = 0.5 * (abs(estimate.gain_rad[0]) + abs(estimate.gain_rad[1]))
-        response = LoopResponse(estimate.latency_s, estimate.time_constant_s, gain)
+        trim = trim_mod.estimate_trim(
+            self._response_samples.commands,
+            self._trim_velocities,
+            estimate.latency_s,
+            estimate.time_constant_s,
+            gain,
+            self._trim_params,
+        )
+        if trim is not None:
+            before = self.trim_estimate
+            self.trim_estimate = trim
+            moved = before is None or max(
+                abs(a - b) for a, b in zip(before.tilt_rad, trim.tilt_rad, strict=True)
+            )
+            if before is None or moved >= 0.002:
+                self._event(
+                    "trim_measured",
+                    now_s,
+                    forward_rad=round(trim.tilt_rad[0], 4),
+                    right_rad=round(trim.tilt_rad[1], 4),
+                    drag_per_s=round(trim.drag_per_s, 2),
+                    progressive_s=round(trim.clean_s, 1),
+                    std_rad=round(max(trim.std_rad), 4),
+                )
+        # A fit that fails later (a stretch of hovers) keeps the last good trim.
+        kept = self.trim_estimate.tilt_rad if self.trim_estimate is not None else None
+        response = LoopResponse(estimate.latency_s, estimate.time_constant_s, gain, kept)
         self.pilot = pilot_mod.observe_response(self.pilot, response)
         # What the pilot was told, exactly, so that a replay tells it the same.
         self._record(
@@ -740,6 +780,7 @@ class GroundStation:
             latency_s=response.latency_s,
             time_constant_s=response.time_constant_s,
             tilt_gain_rad=response.tilt_gain_rad,
+            trim_rad=list(kept) if kept is not None else None,
         )
         if previous is None or abs(previous.latency_s - estimate.latency_s) >= 0.02:
             self._event(

@@ -123,10 +123,12 @@ def replay_flight(
                     pilot, observation, float(record["capture_s"]), pilot_config
                 )
             elif kind == "response":
+                trim = record.get("trim_rad")
                 response = LoopResponse(
                     float(record["latency_s"]),
                     float(record["time_constant_s"]),
                     float(record["tilt_gain_rad"]),
+                    (float(trim[0]), float(trim[1])) if trim is not None else None,
                 )
                 pilot = pilot_mod.observe_response(pilot, response)
             elif kind == "tick":
