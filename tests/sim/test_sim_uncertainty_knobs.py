@@ -4,6 +4,7 @@ each changes what the fake drone produces, and its default changes nothing."""
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import numpy as np
@@ -170,3 +171,44 @@ def test_sonar_dropouts_repeat_the_last_reading_and_outliers_jump() -> None:
 
 # The defaults change nothing: tests/bench/test_bench_issue12.py flies a bench trial with
 # every new knob at its default and compares it with one stored before they existed.
+
+
+def _forward_readings(
+    params: SensorParams, rate_hz: float, step_at_s: float = 1.0
+) -> list[tuple[float, float]]:
+    """(time, navdata vx) at ``rate_hz`` while the forward speed steps 0 -> 1 m/s."""
+    rng = np.random.default_rng(0)
+    sensor_state = SensorState()
+    base = SimState.hovering((0.0, 0.0, 1.0), 0.0)  # yaw 0: forward is world +y
+    out = []
+    for k in range(round(2.0 * rate_hz)):
+        t = k / rate_hz
+        speed = 1.0 if t >= step_at_s else 0.0
+        state = dataclasses.replace(base, time_s=t, velocity_m_s=(0.0, speed, 0.0))
+        reading, sensor_state = sensors.measure(state, sensor_state, params, rng)
+        out.append((t, reading.vx_m_s))
+    return out
+
+
+@pytest.mark.parametrize("rate_hz", [200.0, 15.0])
+def test_velocity_lag_delays_a_step_by_its_time_constant(rate_hz: float) -> None:
+    quiet = SensorParams(flow_noise_m_s=0.0, flow_bias_std_m_s=0.0)
+    lagged = dataclasses.replace(quiet, velocity_lag_s=0.2)
+    now = _forward_readings(quiet, rate_hz)
+    assert min(t for t, v in now if v >= 0.999) == pytest.approx(1.0, abs=1.0 / rate_hz)
+    # A first-order lag reaches 1 - 1/e of a step one time constant after it.
+    readings = _forward_readings(lagged, rate_hz)
+    crossed = min(t for t, v in readings if v >= 1.0 - math.exp(-1.0))
+    assert crossed - 1.0 == pytest.approx(0.2, abs=1.0 / rate_hz + 1e-9)
+    assert readings[-1][1] == pytest.approx(1.0, abs=0.01)  # 1 s = 5 time constants
+
+
+def test_velocity_lag_delays_the_velocity_not_the_noise() -> None:
+    # Constant speed: the lag has nothing to delay, and the same draws give the same noise.
+    noisy = SensorParams()
+    lagged = dataclasses.replace(noisy, velocity_lag_s=0.3)
+    plain = [v for _, v in _forward_readings(noisy, 15.0, step_at_s=0.0)]
+    assert [v for _, v in _forward_readings(lagged, 15.0, step_at_s=0.0)] == plain
+    assert np.std(plain) > 0.01
+    with pytest.raises(ValueError, match="velocity_lag_s"):
+        SensorParams(velocity_lag_s=-0.1)

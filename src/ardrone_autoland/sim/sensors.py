@@ -69,6 +69,10 @@ class SensorParams:
     """Probability a sonar reading is a spurious echo (uniform between min and max range)."""
     sonar_dropout_prob: float = 0.0
     """Probability a sonar reading is lost (the firmware repeats the last one; carpet)."""
+    velocity_lag_s: float = 0.0
+    """Time constant of a first-order lag on the optical-flow vx, vy (the firmware filters
+    its flow onboard; 0: none). It delays the true velocity; the noise and bias are added
+    after it, so the reported noise stays ``flow_noise_m_s`` whatever the lag."""
 
     def __post_init__(self) -> None:
         if self.velocity_frame not in ("heading", "body"):
@@ -78,6 +82,8 @@ class SensorParams:
         for name in ("sonar_outlier_prob", "sonar_dropout_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1]")
+        if not self.velocity_lag_s >= 0.0:  # NaN too
+            raise ValueError(f"velocity_lag_s must not be negative, got {self.velocity_lag_s}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,6 +97,8 @@ class SensorState:
     """``state.time_s`` of the previous call (None: first call, no bias update)."""
     last_altitude_m: float = 0.0
     """The previous sonar reading (what a dropout repeats)."""
+    lagged_velocity_m_s: tuple[float, float] | None = None
+    """The (forward, right) true velocity through ``velocity_lag_s`` (None: not started)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -172,6 +180,15 @@ def measure(
     # Heading frame as in geometry.world_to_heading: forward = (-s, c), right = (c, s).
     v_fwd = -s * vx_w + c * vy_w
     v_right = c * vx_w + s * vy_w
+    lagged = sensor_state.lagged_velocity_m_s
+    if params.velocity_lag_s > 0.0:
+        if lagged is not None:
+            # Discretised over the time since the last reading: the same lag whether
+            # navdata samples it at 15 Hz (demo) or 200 Hz (full).
+            a = 1.0 - math.exp(-dt_s / params.velocity_lag_s)
+            v_fwd = lagged[0] + a * (v_fwd - lagged[0])
+            v_right = lagged[1] + a * (v_right - lagged[1])
+        lagged = (v_fwd, v_right)
     on_ground = state.altitude_m <= 0.0 and not flying
     if on_ground:
         # Landed: the firmware's velocity estimate reads ~0 (flow is not integrated).
@@ -212,6 +229,7 @@ def measure(
         psi_drift_rad=psi_drift,
         last_time_s=state.time_s,
         last_altitude_m=altitude,
+        lagged_velocity_m_s=lagged,
     )
     return reading, new_sensor_state
 
