@@ -220,7 +220,7 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
     detector = make_detector(config.landing)
     core = GroundStation(config.landing, 0.0, camera_size_px=detector.camera.size_px, record=False)
     worker = _Detection(core, detector, config.processing_latency_s)
-    renderers = RendererCache(scenario.scene()) if config.video else None
+    renderers = RendererCache.for_scenario(scenario) if config.video else None
     pipeline = VideoPipeline(scenario, renderers=renderers) if renderers is not None else None
     encoder_connection = rx_connection = 1
     decoder = H264Decoder()

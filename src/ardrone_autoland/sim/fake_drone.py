@@ -558,7 +558,7 @@ class FakeDrone:
             from ardrone_autoland.sim.video_out import RendererCache, VideoPipeline
 
             if self._renderers is None:
-                self._renderers = RendererCache(sc.scene())
+                self._renderers = RendererCache.for_scenario(sc)
             pipeline = await loop.run_in_executor(
                 self._executor, functools.partial(VideoPipeline, sc, renderers=self._renderers)
             )

@@ -29,6 +29,7 @@ from ardrone_autoland.vision.markers import LandingPad
 # At 1 m the bottom camera sees about +-0.47 m across (320 px / fx 687.6); 2.5 m sideways
 # keeps the marker out of view up to about 5 m.
 OUT_OF_VIEW_OFFSET_M = 2.5
+_DEFAULT_CRF = 23  # x264's own default, what the fake drone has always encoded with
 
 
 def _knob(default: Any, help: str) -> Any:
@@ -94,6 +95,25 @@ class Scenario:
     camera_native_height_px: int = _knob(
         0, "bottom camera sensor height (the 2.0: QVGA 320x240 streamed as 640x360; 0: stream)"
     )
+    # The camera the renderer really has, against the calibration the ground station uses
+    # (CameraModel.ardrone2_bottom, the paper's): what a calibration error looks like.
+    camera_focal_error: float = _knob(
+        0.0, "bottom camera's true focal length over the calibrated one, minus 1 (0.03: 3 % longer)"
+    )
+    camera_principal_point_offset_px: tuple[float, float] = _knob(
+        (0.0, 0.0), "bottom camera's true principal point minus the calibrated one, x y"
+    )
+    camera_misalignment_rad: tuple[float, float] = _knob(
+        (0.0, 0.0),
+        "bottom camera's mounting error: rotation about the camera's x then y axis (a "
+        "positive x angle moves the image down by about fx * angle px, a positive y left)",
+    )
+    video_crf: int = _knob(_DEFAULT_CRF, "x264 constant quality of the video (0-51, higher: worse)")
+    video_bitrate_kbps: int = _knob(
+        0,
+        "x264 target bitrate instead of --video-crf (0: constant quality; the 2.0's "
+        "video:max_bitrate is 4000)",
+    )
     com_watchdog_s: float = _knob(0.05, "silence after which state bit 30 (com watchdog) is set")
 
     # --- faults: AT channel (client -> drone) ----------------------------------------
@@ -148,6 +168,29 @@ class Scenario:
                 raise ValueError(f"{name} must be positive")
         if (self.camera_native_width_px > 0) != (self.camera_native_height_px > 0):
             raise ValueError("set both camera_native_width_px and camera_native_height_px")
+        if not abs(self.camera_focal_error) < 0.5:  # NaN too
+            raise ValueError(
+                f"camera_focal_error must be a fraction within +-0.5, got {self.camera_focal_error}"
+            )
+        # A quarter of the stream's height: further off is another camera, not an error.
+        if not all(abs(v) <= 90.0 for v in self.camera_principal_point_offset_px):
+            raise ValueError(
+                "camera_principal_point_offset_px must be within +-90 px, got "
+                f"{self.camera_principal_point_offset_px}"
+            )
+        if not all(abs(v) <= 0.2 for v in self.camera_misalignment_rad):
+            raise ValueError(
+                "camera_misalignment_rad must be within +-0.2 rad, got "
+                f"{self.camera_misalignment_rad}"
+            )
+        if not 0 <= self.video_crf <= 51:
+            raise ValueError(f"video_crf must be in 0..51 (x264), got {self.video_crf}")
+        if self.video_bitrate_kbps < 0:
+            raise ValueError(
+                f"video_bitrate_kbps must not be negative, got {self.video_bitrate_kbps}"
+            )
+        if self.video_bitrate_kbps > 0 and self.video_crf != _DEFAULT_CRF:
+            raise ValueError("video_crf does nothing with a video_bitrate_kbps: give one of them")
         if self.landing_pad:
             pad = self.pad()
             assert pad is not None

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from ardrone_autoland.sim.camera_model import sensor_view
+from ardrone_autoland.h264.encode import H264Encoder
+from ardrone_autoland.sim.camera_model import mounting_rotation, sensor_view, true_bottom_camera
 from ardrone_autoland.sim.encoder import PaveVideoSource
 from ardrone_autoland.sim.render import Renderer, Scene, ardrone2_front_camera
 from ardrone_autoland.sim.scenario import Scenario
@@ -34,6 +35,16 @@ class RendererCache:
         self.scene = scene
         self.bottom_camera = bottom_camera or CameraModel.ardrone2_bottom()
         self._renderers: dict[bool, Renderer] = {}
+
+    @classmethod
+    def for_scenario(
+        cls, scenario: Scenario, calibrated: CameraModel | None = None
+    ) -> RendererCache:
+        """The scenario's scene through the bottom camera its drone really has: the
+        ``calibrated`` one (the ground station's, by default the paper's) with the
+        scenario's calibration error."""
+        camera = calibrated or CameraModel.ardrone2_bottom()
+        return cls(scenario.scene(), true_bottom_camera(scenario, camera))
 
     def get(self, bottom: bool) -> Renderer:
         renderer = self._renderers.get(bottom)
@@ -60,14 +71,22 @@ class VideoPipeline:
     ) -> None:
         self.scenario = scenario
         if renderers is None:
-            renderers = RendererCache(scenario.scene(), bottom_camera)
+            renderers = RendererCache.for_scenario(scenario, bottom_camera)
         self.renderers = renderers
         self.scene = renderers.scene
         # A fresh encoder per connection: its first frame is an IDR with SPS and PPS.
-        self._source = PaveVideoSource(
-            WIDTH_PX, HEIGHT_PX, max(1, round(scenario.video_fps)), scenario.video_gop
+        fps = max(1, round(scenario.video_fps))
+        encoder = H264Encoder(
+            WIDTH_PX,
+            HEIGHT_PX,
+            fps,
+            scenario.video_gop,
+            bitrate_kbps=scenario.video_bitrate_kbps or None,
+            crf=scenario.video_crf,
         )
+        self._source = PaveVideoSource(WIDTH_PX, HEIGHT_PX, fps, encoder=encoder)
         self._rng = scenario.rng("camera")
+        self._mounting = mounting_rotation(scenario)
 
     def render(
         self,
@@ -77,6 +96,8 @@ class VideoPipeline:
         velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0),
         yaw_rate_rad_s: float = 0.0,
     ) -> NDArray[np.uint8]:
+        if bottom and self._mounting is not None:
+            r_world_cam = r_world_cam @ self._mounting
         image = self.renderers.get(bottom).render(
             position_m,
             r_world_cam,
