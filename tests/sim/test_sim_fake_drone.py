@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
+import math
+from collections.abc import AsyncIterator
 from typing import Any
 
 import cv2
@@ -352,46 +355,55 @@ def _decode(frames: list[PaveFrame]) -> list[Image]:
     return [image for f in frames for image in decoder.decode(f)]
 
 
+@contextlib.asynccontextmanager
+async def _bottom_video(
+    drone: FakeDrone, raw_client: type
+) -> AsyncIterator[tuple[asyncio.StreamReader, Any]]:
+    """A video client of ``drone`` on the bottom camera, and the AT client that chose it."""
+    reader, writer = await asyncio.open_connection("127.0.0.1", drone.video_port)
+    try:
+        async with raw_client(drone) as client:
+            client.send(at.Config("video:video_channel", "1"), at.Ctrl(5, 0))
+            yield reader, client
+    finally:
+        writer.close()
+
+
 @pytest.mark.parametrize(
     "fake_drone", [Scenario(start_airborne=True, start_position_m=(0.0, 0.0, 1.0))], indirect=True
 )
 async def test_video_is_the_bottom_or_front_camera_one_client_at_a_time(
     fake_drone: FakeDrone, raw_client: type
 ) -> None:
-    reader, writer = await asyncio.open_connection("127.0.0.1", fake_drone.video_port)
-    try:
-        async with raw_client(fake_drone) as client:
-            client.send(at.Config("video:video_channel", "1"), at.Ctrl(5, 0))
-            first = await _read_frames(reader, 8)
-            # A second client is closed at once, as the real drone does.
-            r2, w2 = await asyncio.open_connection("127.0.0.1", fake_drone.video_port)
-            assert await asyncio.wait_for(r2.read(1024), 2.0) == b""
-            w2.close()
-            assert fake_drone.stats.video_refused == 1
-            assert first[0].is_idr and first[0].header_size == 68
-            assert (first[0].display_width, first[0].display_height) == (640, 360)
-            nums = [f.frame_number for f in first]
-            assert nums == list(range(nums[0], nums[0] + len(nums)))
-            bottom = _decode(first)
-            assert len(bottom) == len(first) and bottom[0].shape == (360, 640, 3)
-            # From 1 m straight above, the marker is in the middle of the bottom view.
-            detector = cv2.aruco.ArucoDetector(
-                cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL)
-            )
-            corners, ids, _ = detector.detectMarkers(bottom[-1])
-            assert ids is not None and 0 in ids.ravel()
-            centre = corners[ids.ravel().tolist().index(0)][0].mean(axis=0)
-            assert centre == pytest.approx([315.5, 185.5], abs=4.0)
+    async with _bottom_video(fake_drone, raw_client) as (reader, client):
+        first = await _read_frames(reader, 8)
+        # A second client is closed at once, as the real drone does.
+        r2, w2 = await asyncio.open_connection("127.0.0.1", fake_drone.video_port)
+        assert await asyncio.wait_for(r2.read(1024), 2.0) == b""
+        w2.close()
+        assert fake_drone.stats.video_refused == 1
+        assert first[0].is_idr and first[0].header_size == 68
+        assert (first[0].display_width, first[0].display_height) == (640, 360)
+        nums = [f.frame_number for f in first]
+        assert nums == list(range(nums[0], nums[0] + len(nums)))
+        bottom = _decode(first)
+        assert len(bottom) == len(first) and bottom[0].shape == (360, 640, 3)
+        # From 1 m straight above, the marker is in the middle of the bottom view.
+        detector = cv2.aruco.ArucoDetector(
+            cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL)
+        )
+        corners, ids, _ = detector.detectMarkers(bottom[-1])
+        assert ids is not None and 0 in ids.ravel()
+        centre = corners[ids.ravel().tolist().index(0)][0].mean(axis=0)
+        assert centre == pytest.approx([315.5, 185.5], abs=4.0)
 
-            client.send(at.Config("video:video_channel", "0"), at.Ctrl(5, 0))
-            await asyncio.sleep(0.3)
-            front = _decode(first + await _read_frames(reader, 30))[-1]
-            # The front camera sees the horizon: sky on top, floor below, no marker.
-            assert front[:60].mean() > bottom[-1][:60].mean() + 40
-            front_ids = detector.detectMarkers(front)[1]
-            assert front_ids is None or len(front_ids) == 0
-    finally:
-        writer.close()
+        client.send(at.Config("video:video_channel", "0"), at.Ctrl(5, 0))
+        await asyncio.sleep(0.3)
+        front = _decode(first + await _read_frames(reader, 30))[-1]
+        # The front camera sees the horizon: sky on top, floor below, no marker.
+        assert front[:60].mean() > bottom[-1][:60].mean() + 40
+        front_ids = detector.detectMarkers(front)[1]
+        assert front_ids is None or len(front_ids) == 0
 
 
 async def test_reconnecting_video_client_reuses_the_renderer_and_starts_on_an_idr(
@@ -421,6 +433,42 @@ async def test_reconnecting_video_client_reuses_the_renderer_and_starts_on_an_id
         assert drone.stats.video_clients == 3 and drone.stats.video_refused == 0
     # The textures (0.2-0.3 s) were built once, for the bottom camera only.
     assert len(built) == 1
+
+
+def _marker_centre_and_side_px(image: Image) -> tuple[tuple[float, float], float]:
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_ARUCO_ORIGINAL)
+    corners, ids, _ = cv2.aruco.ArucoDetector(dictionary).detectMarkers(image)
+    assert ids is not None and 0 in ids.ravel()
+    c = corners[ids.ravel().tolist().index(0)].reshape(4, 2)
+    side = sum(float(((c[i] - c[i - 1]) ** 2).sum()) ** 0.5 for i in range(4)) / 4
+    return (float(c[:, 0].mean()), float(c[:, 1].mean())), side
+
+
+@pytest.mark.parametrize(
+    "fake_drone",
+    [
+        Scenario(
+            start_airborne=True,
+            start_position_m=(0.0, 0.0, 1.0),
+            camera_misalignment_rad=(0.1, 0.0),
+            camera_focal_error=0.2,
+        )
+    ],
+    indirect=True,
+)
+async def test_the_servers_camera_has_the_scenarios_calibration_and_mounting_errors(
+    fake_drone: FakeDrone, raw_client: type
+) -> None:
+    # The bench's camera knobs act on `autoland sim` / `fly --sim` too (one VideoPipeline).
+    # From 1 m straight above, nominally centred on (315.5, 185.5) and 89 px wide: a
+    # 0.1 rad tilt moves the marker 1.2 fy tan(0.1) = 83 px down, +20 % focal length makes
+    # it 20 % wider.
+    async with _bottom_video(fake_drone, raw_client) as (reader, _):
+        image = _decode(await _read_frames(reader, 8))[-1]
+    (u, v), side = _marker_centre_and_side_px(image)
+    assert u == pytest.approx(315.5, abs=4.0)
+    assert v == pytest.approx(185.5 + 1.2 * 687.4 * math.tan(0.1), abs=4.0)
+    assert side == pytest.approx(1.2 * 89.4, rel=0.03)
 
 
 @pytest.mark.parametrize(
