@@ -46,6 +46,27 @@ ROWS: dict[str, tuple[str, list[str]]] = {
     "marker10": ("10 cm marker", ["--marker-size-m", "0.10"]),
     "start25": ("start at 2.5 m", ["--min-height-m", "2.5", "--max-height-m", "2.5"]),
     "off15": ("start up to 1.5 m off", ["--max-offset-m", "1.5"]),
+    # The knobs docs/envelope.md lists as not yet drawn, each at a plausible bad value.
+    "vlag100": ("navdata velocity lag 100 ms", ["--sensors-velocity-lag-s", "0.1"]),
+    "vlag200": ("navdata velocity lag 200 ms", ["--sensors-velocity-lag-s", "0.2"]),
+    "focal+5": ("focal length 5 % above the calibration", ["--camera-focal-error", "0.05"]),
+    "focal-5": ("focal length 5 % below the calibration", ["--camera-focal-error", "-0.05"]),
+    "pp15": (
+        "principal point 15, 10 px off the calibration",
+        ["--camera-principal-point-offset-px", "15", "10"],
+    ),
+    "tilt2deg": (
+        "bottom camera tilted 2 degrees about both axes",
+        ["--camera-misalignment-rad", "0.035", "0.035"],
+    ),
+    "aacalib": (
+        "the camera of ardrone_autonomy's calibration (focal +2 %, principal point +4, +33 px)",
+        ["--camera-focal-error", "0.02", "--camera-principal-point-offset-px", "4", "33"],
+    ),
+    "crf35": ("H.264 constant quality crf 35", ["--video-crf", "35"]),
+    "kbps500": ("H.264 at 500 kbps", ["--video-bitrate-kbps", "500"]),
+    "kbps200": ("H.264 at 200 kbps", ["--video-bitrate-kbps", "200"]),
+    "crf45": ("H.264 constant quality crf 45", ["--video-crf", "45"]),
     "envelope": ("`--randomize envelope`", ["--randomize", "envelope"]),
     "pessimistic": ("`--randomize pessimistic`", ["--randomize", "pessimistic"]),
 }
