@@ -424,6 +424,8 @@ _RULES_BY_NAME: dict[str, _Check] = {
     "settle_speed_m_s": _positive,
     "hold_kp": _non_negative,
     "model_hover_gain_per_s": _positive,
+    "trim_refit_rad": _non_negative,
+    "gate_max_speed_m_s": _non_negative,
     "hold_velocity_kp": _non_negative,
     "hold_max_speed_m_s": _positive,
     "wind_center_speed_m_s": _positive,

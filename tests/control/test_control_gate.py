@@ -190,3 +190,29 @@ def test_sunk_into_the_ground_effect_it_cuts_wherever_the_landing_point_is() -> 
     # ... but sunk to 0.12 m the hold only swings there: cut.
     _, s3 = step(s2, obs(10.1, (0.045, 0.0, 0.12), fix_s=8.0), CFG)
     assert s3.phase is Phase.TOUCHDOWN
+
+
+def test_the_gate_can_ask_for_a_still_drone() -> None:
+    # Centred, the landing point tight, but moving at 4 cm/s: open at the default (twice
+    # the settle speed), shut with gate_max_speed_m_s = 3 cm/s.
+    o = obs(5.0, (0.004, 0.0, 0.45), vel=(-0.04, 0.0, 0.0), fix_s=4.95)
+    assert gate_open(o, CFG)
+    assert not gate_open(o, replace(CFG, gate_max_speed_m_s=0.03))
+    assert gate_open(
+        replace(o, estimate=replace(o.estimate, velocity_m_s=(-0.02, 0.0, 0.0))),
+        replace(CFG, gate_max_speed_m_s=0.03),
+    )
+
+
+def test_off_the_centre_below_the_marker_band_it_climbs_back_to_the_gate() -> None:
+    # Uncommitted at 0.33 m (under the blind altitude), the estimate 6 cm off: with
+    # climb_back it climbs towards the gate altitude; without, it holds the height.
+    o = obs(5.0, (0.06, 0.0, 0.33), fix_s=4.0)
+    back = replace(CFG, climb_back=True)
+    cmd, s = step(descending(), o, back)
+    assert s.phase is Phase.DESCEND and cmd.gaz > 0.0
+    cmd, _ = step(descending(), o, CFG)
+    assert cmd.gaz == 0.0
+    # Committed, it does not: the gate cleared it to land.
+    cmd, _ = step(descending(committed_s=4.5), o, back)
+    assert cmd.gaz <= 0.0

@@ -39,20 +39,34 @@ def test_the_measured_trim_is_cancelled(yaw_rad: float) -> None:
     command, state = step(_holding(), _obs(0.02, TRIMMED, yaw_rad), ON)
     assert command.pitch == pytest.approx(0.01 / 0.2, abs=1e-6)
     assert command.roll == pytest.approx(0.006 / 0.2, abs=1e-6)
-    assert state.trim_applied
+    assert state.trim_applied == TRIMMED.trim_rad
 
 
 def test_the_integral_starts_over_when_the_trim_is_measured() -> None:
     learned = _holding(velocity_integral=(0.03, -0.02))
     _, state = step(learned, _obs(0.02, TRIMMED), ON)
     assert state.velocity_integral == (0.0, 0.0)
-    # ...once: afterwards it learns on top of the trim.
+    # ...once per fit: afterwards it learns on top of the trim, until the next fit.
     _, again = step(
-        _holding(velocity_integral=(0.03, -0.02), trim_applied=True),
+        _holding(velocity_integral=(0.03, -0.02), trim_applied=TRIMMED.trim_rad),
         _obs(0.02, TRIMMED),
         ON,
     )
     assert again.velocity_integral == (0.03, -0.02)
+    nudged = LoopResponse(0.1, 0.1, 0.2, trim_rad=(0.0103, -0.006))
+    _, kept = step(
+        _holding(velocity_integral=(0.03, -0.02), trim_applied=TRIMMED.trim_rad),
+        _obs(0.02, nudged),
+        ON,
+    )
+    assert kept.velocity_integral == (0.03, -0.02)  # 0.3 mrad: the integral keeps learning
+    refitted = LoopResponse(0.1, 0.1, 0.2, trim_rad=(0.0115, -0.006))
+    _, after = step(
+        _holding(velocity_integral=(0.03, -0.02), trim_applied=TRIMMED.trim_rad),
+        _obs(0.02, refitted),
+        ON,
+    )
+    assert after.velocity_integral == (0.0, 0.0)
 
 
 def test_off_or_unmeasured_changes_nothing() -> None:
@@ -63,7 +77,7 @@ def test_off_or_unmeasured_changes_nothing() -> None:
     ):
         command, state = step(_holding(), _obs(0.02, response), config)
         assert (command.roll, command.pitch) == (0.0, 0.0)
-        assert not state.trim_applied
+        assert state.trim_applied is None
 
 
 def test_a_wild_fit_gets_no_more_authority_than_the_integral() -> None:

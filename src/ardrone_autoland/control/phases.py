@@ -100,6 +100,9 @@ class ControllerConfig:
     gate_tolerance_m: float = 0.02
     gate_lead_s: float = 0.3
     gate_max_wait_s: float = 8.0
+    # The gate opens only slower than this (0: twice settle_speed_m_s): the landing point
+    # leads by the delay, but the blind band takes a second to cross.
+    gate_max_speed_m_s: float = 0.0
     # Committed, the motors are cut only when the landing point (the position predicted
     # gate_lead_s ahead) is within touchdown_tolerance_m; else the descent holds just
     # above the touchdown height, for up to touchdown_max_wait_s after the gate (then
@@ -113,6 +116,9 @@ class ControllerConfig:
     # little authority and only swings): cut now, aligned, wherever the landing point is.
     ground_cut_margin_m: float = 0.07
     gate_integral: bool = True  # the velocity integral runs while waiting at the gate
+    # Uncommitted below the blind altitude and off the centre (sunk past the gate, or
+    # recentred down low): climb back to the gate altitude instead of holding blind.
+    climb_back: bool = False
     gate_in_calm: bool = True  # False: the gate only once gusts pushed the descent off
     blind_descent_gaz: float = 0.6
     # Velocity loop turning a world velocity set-point into PCMD tilt:
@@ -146,6 +152,7 @@ class ControllerConfig:
     # Progressive commands add the tilt that cancels the trim error once the flight has
     # measured it (Observation.response.trim_rad); the velocity integral starts over then.
     learn_trim: bool = False
+    trim_refit_rad: float = 0.001  # a fit this far from the last one restarts the integral
     fall_time_s: float = 0.2
     # Wind: when a halting slot times out (the drone's own hover cannot stop it) or more
     # than max_slots slots have not centred the drone, centre and hold with the velocity
@@ -185,7 +192,7 @@ class ControllerState:
     gusty: bool = False  # the descent was pushed off the centre: stiffer hold from now on
     committed_s: float | None = None  # passed the gate then: the descent goes on to touchdown
     sent: tuple[SentCommand, ...] = ()  # the commands of the last delay, oldest first
-    trim_applied: bool = False  # the measured trim is in the commands
+    trim_applied: tuple[float, float] | None = None  # the measured trim in the commands
 
     @property
     def done(self) -> bool:
@@ -390,7 +397,12 @@ def gate_open(obs: Observation, config: ControllerConfig) -> bool:
     x, y, _ = obs.estimate.position_m
     vx, vy, _ = obs.estimate.velocity_m_s
     px, py = landing_point(obs, config)
-    slow = math.hypot(vx, vy) < 2.0 * config.settle_speed_m_s
+    limit = (
+        config.gate_max_speed_m_s
+        if config.gate_max_speed_m_s > 0.0
+        else (2.0 * config.settle_speed_m_s)
+    )
+    slow = math.hypot(vx, vy) < limit
     aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
     return (
         marker_seen(obs, config)

@@ -107,9 +107,12 @@ def _move(
     """
     vx, vy, _ = obs.estimate.velocity_m_s
     trim = _trim_world(obs, config)
-    if trim is not None and not state.trim_applied:
-        # The trim was measured: it replaces what the integral had learned of it so far.
-        state = replace(state, velocity_integral=(0.0, 0.0), trim_applied=True)
+    measured = obs.response.trim_rad if obs.response is not None else None
+    if trim is not None and measured is not None and _refitted(measured, state, config):
+        # A new fit of the trim: it replaces what the integral had learned of it (the fit
+        # sees the same velocities over seconds; kept, the integral's old residual would
+        # be counted twice: a 2 cm/s/s drift into the descent, traced on the bench).
+        state = replace(state, velocity_integral=(0.0, 0.0), trim_applied=measured)
     bx, by = state.velocity_integral
     # Only once the wind has been detected (see adaptive_halt): without wind, the
     # integral would mostly learn the optical-flow bias of the velocity estimate.
@@ -140,6 +143,19 @@ def _move(
     bias = (bx + tx, by + ty)
     roll, pitch = velocity_to_tilt(v_des, feedback, obs.estimate.yaw_rad, config, bias, kp)
     return Command.move(roll, pitch, gaz, yaw), replace(state, velocity_integral=(bx, by))
+
+
+def _refitted(
+    measured: tuple[float, float], state: ControllerState, config: ControllerConfig
+) -> bool:
+    """The first trim fit, or one that moved by ``trim_refit_rad`` since the integral
+    last started over."""
+    applied = state.trim_applied
+    if applied is None:
+        return True
+    return max(abs(measured[0] - applied[0]), abs(measured[1] - applied[1])) >= (
+        config.trim_refit_rad
+    )
 
 
 def _trim_world(obs: Observation, config: ControllerConfig) -> tuple[float, float] | None:
@@ -312,7 +328,13 @@ def _command(
         if z < config.blind_altitude_m and aligned:
             gaz = min(gaz, -config.blind_descent_gaz)  # through the blind band quickly
     elif not over_centre(obs, config):
-        if not (late and z < config.blind_altitude_m):
+        if config.climb_back and gate and z < config.blind_altitude_m and not late:
+            # Off the centre below the band where the marker is seen, not cleared to land:
+            # back up to the gate, where a fix can say where the drone really is.
+            gaz, ap = _altitude(state, obs, config.gate_altitude_m, config)
+            state = replace(state, altitude_pid=ap)
+            gaz = max(0.0, gaz)
+        elif not (late and z < config.blind_altitude_m):
             gaz = 0.0  # pushed off the centre (a gust): hold the height until back over it
     elif gate and config.blind_altitude_m <= z and _sunk_to(obs, config) < config.gate_altitude_m:
         # The gate is reached where the drone will be once a stop acts: a slow drone
