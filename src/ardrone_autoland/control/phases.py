@@ -144,16 +144,17 @@ class ControllerConfig:
     reference_delay_s: float = 0.3
     estimate_delay_s: float = 0.05
     model_drag_per_s: float = 0.58
+    fall_time_s: float = 0.2
     # The hold acts on the estimate predicted over the measured delay from the commands
     # already sent (control/predict.py); the model's hover is the firmware's velocity
     # hold at model_hover_gain_per_s.
-    predict_delay: bool = False
+    predict_delay: bool = True
     model_hover_gain_per_s: float = 3.2
     # Progressive commands add the tilt that cancels the trim error once the flight has
     # measured it (Observation.response.trim_rad); the velocity integral starts over then.
-    learn_trim: bool = False
+    # Both measured over the envelope: docs/tuning.md, seed 2718.
+    learn_trim: bool = True
     trim_refit_rad: float = 0.001  # a fit this far from the last one restarts the integral
-    fall_time_s: float = 0.2
     # Wind: when a halting slot times out (the drone's own hover cannot stop it) or more
     # than max_slots slots have not centred the drone, centre and hold with the velocity
     # loop and its integral (which learns the wind) for the rest of the landing.
