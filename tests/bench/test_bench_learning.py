@@ -53,3 +53,16 @@ def test_learns_the_optical_flow_bias() -> None:
     # each time: most of the way there.
     for est, true in zip(learned, truth, strict=True):
         assert est == pytest.approx(true, abs=0.3 * abs(true) + 0.003)
+
+
+@pytest.mark.slow
+def test_measures_the_trim_error_in_flight() -> None:
+    # Three times the model's trim error: the fit from the velocity response is made (the
+    # accuracy against a known trim is tests/estimation/test_estimation_trim.py's), and
+    # not without the response fit it depends on.
+    scenario = Scenario(video_latency_s=0.1, dynamics=DynamicsParams(trim_error_std_rad=0.012))
+    result = _fly(scenario, 6)
+    assert result.success, result.summary()
+    assert "trim_measured" in result.events
+    blind = _fly(scenario, 6, measure_command_latency=False)
+    assert "trim_measured" not in blind.events

@@ -10,8 +10,8 @@ predictor, as tum_ardrone predicts its state over the delay from the commands it
 The model, per world axis: the acting command (the one sent ``latency_s`` earlier)
 through a first-order attitude lag, times ``g * tilt_gain``, minus a linear drag. A hover
 command is the firmware's own velocity hold: its tilt drives the velocity to zero at
-``hover_gain_per_s``. The velocity integral's part of each command is left out: it
-cancels a disturbance (trim, wind) the model does not have.
+``hover_gain_per_s``. The velocity integral's and the measured trim's parts of each
+command are left out: they cancel disturbances (trim, wind) the model does not have.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ STEP_S = 0.01
 @dataclass(frozen=True, slots=True)
 class SentCommand:
     """A command as the drone will fly it: its tilt in world PCMD units (roll / pitch
-    rotated by the heading it was sent at, less the velocity integral), or a hover."""
+    rotated by the heading it was sent at, less the integral and the trim), or a hover."""
 
     time_s: float
     tilt_world: tuple[float, float]

@@ -756,10 +756,10 @@ class GroundStation:
         if trim is not None:
             before = self.trim_estimate
             self.trim_estimate = trim
-            moved = before is None or max(
-                abs(a - b) for a, b in zip(before.tilt_rad, trim.tilt_rad, strict=True)
-            )
-            if before is None or moved >= 0.002:
+            moved = math.inf
+            if before is not None:
+                moved = max(abs(a - b) for a, b in zip(before.tilt_rad, trim.tilt_rad, strict=True))
+            if moved >= 0.002:  # log the first fit and the ones that moved
                 self._event(
                     "trim_measured",
                     now_s,
