@@ -111,7 +111,7 @@ def _move(
     if trim is not None and measured is not None and _refitted(measured, state, config):
         # A new fit of the trim: it replaces what the integral had learned of it (the fit
         # sees the same velocities over seconds; kept, the integral's old residual would
-        # be counted twice: a 2 cm/s/s drift into the descent, traced on the bench).
+        # be counted twice: a 4 cm/s/s drift into the descent, traced on the bench).
         state = replace(state, velocity_integral=(0.0, 0.0), trim_applied=measured)
     bx, by = state.velocity_integral
     # Only once the wind has been detected (see adaptive_halt): without wind, the
