@@ -8,7 +8,8 @@ from dataclasses import replace
 import pytest
 
 from ardrone_autoland.control import ControllerConfig, ControllerState, Observation, Phase, step
-from ardrone_autoland.control.predict import GRAVITY_M_S2, SentCommand, predict_ahead
+from ardrone_autoland.control.predict import SentCommand, predict_ahead
+from ardrone_autoland.control.robust import GRAVITY_M_S2
 from ardrone_autoland.control.types import LoopResponse
 from ardrone_autoland.estimation.fusion import Estimate
 

@@ -20,9 +20,9 @@ import math
 from bisect import bisect_right
 from dataclasses import dataclass
 
+from ardrone_autoland.control.robust import GRAVITY_M_S2
 from ardrone_autoland.control.types import LoopResponse
 
-GRAVITY_M_S2 = 9.81
 STEP_S = 0.01
 
 
