@@ -104,6 +104,20 @@ def _lagged(u: np.ndarray, dt_s: float, tau_s: float) -> np.ndarray:
     return y
 
 
+def hover_reach(tau_s: float, grid_s: float) -> int:
+    """Grid steps a hover spoils after it: 3 attitude time constants (the firmware's own
+    attitude has decayed by then)."""
+    return max(1, round(3.0 * tau_s / grid_s))
+
+
+def clean_of_hovers(progressive: np.ndarray, reach: int) -> np.ndarray:
+    """Per grid step, 1.0 where the command and the ``reach`` steps before it were all
+    progressive (``progressive`` is 1.0 / 0.0 per step), else 0.0."""
+    padded = np.concatenate([np.zeros(reach), progressive])
+    window = np.lib.stride_tricks.sliding_window_view(padded, reach + 1)
+    return np.asarray(window.min(axis=1))
+
+
 def _residual(pred: np.ndarray, meas: np.ndarray, ok: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Per row, the mean squared residual of ``meas ~ gain * pred + offset`` over ``ok``."""
     w = ok.astype(np.float64)
@@ -144,11 +158,8 @@ def estimate_response(samples: ResponseSamples, params: ResponseParams) -> Respo
     for ti, tau in enumerate(params.time_constants_s):
         y = _lagged(u, params.grid_s, tau)
         # A hover within the response's reach (3 tau) spoils a sample.
-        reach = max(1, round(3.0 * tau / params.grid_s))
-        window = np.lib.stride_tricks.sliding_window_view(
-            np.concatenate([np.zeros(reach), progressive]), reach + 1
-        )
-        clean = window.min(axis=1)
+        reach = hover_reach(tau, params.grid_s)
+        clean = clean_of_hovers(progressive, reach)
         ok = (at >= grid[min(reach, len(grid) - 1)]) & (at <= grid[-1])
         ok &= np.interp(at, grid, clean) > 0.999
         n = ok.sum(axis=1)

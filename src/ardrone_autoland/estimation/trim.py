@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ardrone_autoland.estimation.response import clean_of_hovers, hover_reach
 from ardrone_autoland.estimation.window import recent
 
 GRAVITY_M_S2 = 9.81
@@ -110,9 +111,7 @@ def estimate_trim(
     for k in range(len(grid)):
         acc = a * acc + (1.0 - a) * np.array([forward_cmd[k], right_cmd[k]])
         y[k] = acc
-    reach = max(1, round(3.0 * tau / params.grid_s))
-    padded = np.concatenate([np.zeros(reach), progressive])
-    clean = np.lib.stride_tricks.sliding_window_view(padded, reach + 1).min(axis=1) > 0.5
+    clean = clean_of_hovers(progressive, hover_reach(tau, params.grid_s)) > 0.5
     segments = _segments(clean, round(params.min_segment_s / params.grid_s))
     clean_s = sum(b - s for s, b in segments) * params.grid_s
     if clean_s < params.min_clean_s:
