@@ -129,3 +129,26 @@ def test_measure_is_pure_and_deterministic() -> None:
     a = readings(state, SensorParams(), 100, seed=7)
     b = readings(state, SensorParams(), 100, seed=7)
     assert a == b
+
+
+def test_attitude_offset_shifts_the_reported_tilt_not_the_rest() -> None:
+    quiet = SensorParams(attitude_noise_rad=0.0)
+    state = dataclasses.replace(flying_at(1.0), theta_rad=0.02, phi_rad=-0.01)
+    base = readings(state, quiet, 5)
+    fixed = readings(state, dataclasses.replace(quiet, attitude_offset_rad=(0.004, -0.002)), 5)
+    assert all(r.theta_rad == pytest.approx(0.024) for r in fixed)
+    assert all(r.phi_rad == pytest.approx(-0.012) for r in fixed)
+    assert [r.vx_m_s for r in fixed] == [r.vx_m_s for r in base]
+
+
+def test_attitude_offset_draw_is_per_flight() -> None:
+    quiet = SensorParams(attitude_noise_rad=0.0)
+    drawn = dataclasses.replace(quiet, attitude_offset_std_rad=0.01)
+    state = flying_at(1.0)
+    a = readings(state, drawn, 20, seed=1)
+    b = readings(state, drawn, 20, seed=2)
+    # One draw per flight: constant over it, different between flights.
+    assert len({r.theta_rad for r in a}) == 1 and len({r.phi_rad for r in a}) == 1
+    assert a[0].theta_rad != b[0].theta_rad and 0.0 < abs(a[0].theta_rad) < 0.05
+    with pytest.raises(ValueError, match="attitude_offset_std_rad"):
+        SensorParams(attitude_offset_std_rad=-0.1)

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from ardrone_autoland.estimation.attitude import Sample, acceleration_bias
 from ardrone_autoland.estimation.kalman import (
     KalmanParams,
     KalmanState,
@@ -40,6 +41,7 @@ from ardrone_autoland.estimation.kalman import (
 from ardrone_autoland.estimation.window import recent
 from ardrone_autoland.geometry import (
     body_velocity_to_world,
+    heading_to_world,
     world_to_heading,
     wrap_angle,
     yaw_from_psi,
@@ -115,6 +117,26 @@ class EstimatorParams:
     flow_bias_min_fixes: int = 8
     flow_bias_max_speed_m_s: float = 0.25
     flow_bias_limit_m_s: float = 0.15
+    # The attitude model: between readings the horizontal velocity follows the thrust of
+    # the reported attitude, a = g tan(tilt) - drag v (tum_ardrone's prediction), instead
+    # of staying constant; the optical flow then only corrects the model's error
+    # (attitude_model_velocity_noise, (m/s)^2 per s) rather than being followed.
+    attitude_model: bool = False
+    attitude_model_drag_per_s: float = 0.58
+    attitude_model_velocity_noise: float = 0.05
+    # The model's missing acceleration (the IMU's zero, the airframe's asymmetry), fitted
+    # against the flow over this window once it spans attitude_bias_min_s, and used
+    # when its standard error is below attitude_bias_max_std_m_s2 (estimation/attitude.py;
+    # window 0 = not fitted). Only slow flight counts: at speed the drag's and the flow
+    # scale's errors look like a bias (measured: 0.05 m/s^2 learned from none); faster
+    # than attitude_bias_max_speed_m_s, the window starts over.
+    attitude_bias_window_s: float = 6.0
+    attitude_bias_min_s: float = 3.0
+    attitude_bias_max_speed_m_s: float = 0.12
+    attitude_bias_max_std_m_s2: float = 0.008
+
+
+GRAVITY_M_S2 = 9.81
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -151,6 +173,9 @@ class EstimatorState:
     # uncorrected world velocities (time, vx, vy, heading yaw).
     flow_bias_m_s: tuple[float, float] = (0.0, 0.0)
     flow_bias_updates: int = 0
+    # The attitude model's samples and the acceleration it misses (forward, right; m/s^2).
+    model_samples: tuple[Sample, ...] = ()
+    accel_bias_m_s2: tuple[float, float] = (0.0, 0.0)
     bias_fixes: tuple[tuple[float, float, float], ...] = ()
     bias_velocities: tuple[tuple[float, float, float, float], ...] = ()
 
@@ -215,9 +240,12 @@ def _apply_reading(
     params: EstimatorParams,
     bias_m_s: tuple[float, float],
     previous_m: float | None,
+    before: NavReading | None = None,
+    accel_bias_m_s2: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[KalmanState, float | None]:
-    """Predict to the reading and fuse it; also the sonar altitude it gave (None: none)."""
-    k = predict(k, reading.time_s - t0, params.kalman)
+    """Predict to the reading and fuse it; also the sonar altitude it gave (None: none).
+    ``before`` is the reading before it: the attitude model takes the mean of the two."""
+    k = _predict(k, reading.time_s - t0, offset, params, reading, before, accel_bias_m_s2)
     v = world_velocity(corrected(reading, bias_m_s), offset)
     alt = reading.altitude_m
     if previous_m is not None and min(abs(alt - previous_m), abs(alt - k.x[2])) > (
@@ -235,6 +263,51 @@ def _apply_reading(
             k = update_altitude(k, params.sonar_min_valid_m, params.kalman)
         return k, None
     return update_navdata(k, alt, v, params.kalman), alt
+
+
+def heading_thrust(reading: NavReading) -> tuple[float, float]:
+    """The (forward, right) acceleration the reported attitude gives, without drag."""
+    g = GRAVITY_M_S2
+    return -g * math.tan(reading.theta_rad), g * math.tan(reading.phi_rad)
+
+
+def thrust_accel(
+    offset: float,
+    reading: NavReading,
+    other: NavReading | None = None,
+    bias_m_s2: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float]:
+    """The world-frame horizontal acceleration of the attitude model: the mean of
+    ``reading``'s and ``other``'s thrust, plus the measured bias."""
+    forward, right = heading_thrust(reading)
+    if other is not None:
+        f2, r2 = heading_thrust(other)
+        forward, right = 0.5 * (forward + f2), 0.5 * (right + r2)
+    yaw = yaw_from_psi(reading.psi_rad, offset)
+    return heading_to_world(forward + bias_m_s2[0], right + bias_m_s2[1], yaw)
+
+
+def _predict(
+    k: KalmanState,
+    dt_s: float,
+    offset: float,
+    params: EstimatorParams,
+    reading: NavReading | None,
+    other: NavReading | None = None,
+    bias_m_s2: tuple[float, float] = (0.0, 0.0),
+) -> KalmanState:
+    """The filter's predict, driven by the attitude of ``reading`` (and ``other``) when
+    the attitude model is on and there is a reading; else constant velocity."""
+    if not params.attitude_model or reading is None or not reading.flying:
+        return predict(k, dt_s, params.kalman)
+    return predict(
+        k,
+        dt_s,
+        params.kalman,
+        accel_m_s2=thrust_accel(offset, reading, other, bias_m_s2),
+        drag_per_s=params.attitude_model_drag_per_s,
+        horizontal_velocity_noise=params.attitude_model_velocity_noise,
+    )
 
 
 def _reading_before(est: EstimatorState, index: int) -> NavReading | None:
@@ -259,8 +332,10 @@ def _apply_fix(
     psi_rad: float | None,
     fix: VisionFix,
     params: EstimatorParams,
+    before: NavReading | None = None,
+    accel_bias_m_s2: tuple[float, float] = (0.0, 0.0),
 ) -> tuple[KalmanState, float, bool]:
-    k = predict(k, fix.capture_s - t0, params.kalman)
+    k = _predict(k, fix.capture_s - t0, offset, params, before, None, accel_bias_m_s2)
     x, y, z = fix.position_m
     if sonar_m is not None:
         z = fuse_altitude(sonar_m, z, params.sonar_weight)
@@ -307,7 +382,15 @@ def fuse_navdata(
     bias = est.flow_bias_m_s
     previous = _previous_altitude(est, len(est.history))
     k, sonar = _apply_reading(
-        est.kalman, est.time_s, est.yaw_offset_rad, reading, params, bias, previous
+        est.kalman,
+        est.time_s,
+        est.yaw_offset_rad,
+        reading,
+        params,
+        bias,
+        previous,
+        est.last_reading,
+        est.accel_bias_m_s2,
     )
     event = _Event(reading.time_s, reading, None, k, est.yaw_offset_rad, sonar)
     velocities = est.bias_velocities
@@ -327,7 +410,29 @@ def fuse_navdata(
         history=(*est.history, event),
         bias_velocities=velocities,
     )
+    if params.attitude_model and params.attitude_bias_window_s > 0.0:
+        new = _measure_accel_bias(new, reading, params)
     return _prune(new, params)
+
+
+def _measure_accel_bias(
+    est: EstimatorState, reading: NavReading, params: EstimatorParams
+) -> EstimatorState:
+    """Add ``reading`` to the attitude model's window and refit its bias."""
+    speed = math.hypot(float(est.kalman.x[3]), float(est.kalman.x[4]))
+    if not reading.flying or speed > params.attitude_bias_max_speed_m_s:
+        return replace(est, model_samples=())
+    bf, br = est.flow_bias_m_s
+    fwd, right = heading_thrust(reading)
+    sample = (reading.time_s, reading.vx_m_s - bf, reading.vy_m_s - br, fwd, right)
+    samples = recent((*est.model_samples, sample), reading.time_s, params.attitude_bias_window_s)
+    fitted = acceleration_bias(
+        samples, params.attitude_model_drag_per_s, params.attitude_bias_min_s
+    )
+    bias = est.accel_bias_m_s2
+    if fitted is not None and fitted[2] < params.attitude_bias_max_std_m_s2:
+        bias = (fitted[0], fitted[1])
+    return replace(est, model_samples=samples, accel_bias_m_s2=bias)
 
 
 def _measure_flow_bias(est: EstimatorState, params: EstimatorParams) -> EstimatorState:
@@ -381,7 +486,9 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
     else:
         k, t, off, sonar = base, est.base_time_s, est.base_yaw_offset_rad, est.base_sonar_m
     psi = _psi_at(est, split)
-    k, off, accepted = _apply_fix(k, t, off, sonar, psi, fix, params)
+    last = _reading_before(est, split)
+    ab = est.accel_bias_m_s2
+    k, off, accepted = _apply_fix(k, t, off, sonar, psi, fix, params, last, ab)
     if not accepted:
         return replace(est, dropped_fixes=est.dropped_fixes + 1)
     events = [*est.history[:split], _Event(fix.capture_s, None, fix, k, off, sonar)]
@@ -389,10 +496,14 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
     previous = _previous_altitude(est, split)
     for ev in est.history[split:]:
         if ev.reading is not None:
-            k, sonar = _apply_reading(k, t, off, ev.reading, params, est.flow_bias_m_s, previous)
+            k, sonar = _apply_reading(
+                k, t, off, ev.reading, params, est.flow_bias_m_s, previous, last, ab
+            )
             previous = ev.reading.altitude_m
+            last = ev.reading
         elif ev.fix is not None:
-            k, off, _ = _apply_fix(k, t, off, sonar, _psi_at(est, len(events)), ev.fix, params)
+            psi = _psi_at(est, len(events))
+            k, off, _ = _apply_fix(k, t, off, sonar, psi, ev.fix, params, last, ab)
         t = ev.time_s
         events.append(_Event(ev.time_s, ev.reading, ev.fix, k, off, sonar))
     last_fix = (
@@ -430,7 +541,14 @@ def _psi_at(est: EstimatorState, index: int) -> float | None:
 
 def estimate_at(est: EstimatorState, now_s: float, params: EstimatorParams) -> Estimate:
     """The estimate propagated to ``now_s`` (never backwards), for the controller."""
-    k = predict(est.kalman, now_s - est.time_s, params.kalman)
+    k = _predict(
+        est.kalman,
+        now_s - est.time_s,
+        est.yaw_offset_rad,
+        params,
+        est.last_reading,
+        bias_m_s2=est.accel_bias_m_s2,
+    )
     psi = est.last_reading.psi_rad if est.last_reading is not None else 0.0
     std = np.sqrt(np.maximum(np.diag(k.p)[:3], 0.0))
     return Estimate(

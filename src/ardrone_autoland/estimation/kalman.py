@@ -77,22 +77,46 @@ class KalmanState:
         return self.x[3:]
 
 
-def transition(dt_s: float) -> FloatArray:
-    """Eq. 4."""
+def transition(dt_s: float, drag_per_s: float = 0.0) -> FloatArray:
+    """Eq. 4; with ``drag_per_s``, the horizontal velocity also decays linearly."""
     f = np.eye(6)
     f[0, 3] = f[1, 4] = f[2, 5] = dt_s
+    if drag_per_s > 0.0:
+        f[3, 3] = f[4, 4] = 1.0 - drag_per_s * dt_s
+        f[0, 3] = f[1, 4] = dt_s - 0.5 * drag_per_s * dt_s * dt_s
     return f
 
 
-def predict(state: KalmanState, dt_s: float, params: KalmanParams) -> KalmanState:
-    """Propagate mean and covariance by ``dt_s`` (eq. 2 with no control input)."""
+def predict(
+    state: KalmanState,
+    dt_s: float,
+    params: KalmanParams,
+    accel_m_s2: tuple[float, float] | None = None,
+    drag_per_s: float = 0.0,
+    horizontal_velocity_noise: float | None = None,
+) -> KalmanState:
+    """Propagate mean and covariance by ``dt_s``: eq. 2 with no control input, or with
+    the horizontal thrust acceleration ``accel_m_s2`` (world frame) as the control input
+    and a linear drag; ``horizontal_velocity_noise`` then replaces the process noise of
+    vx, vy (the model's error, far smaller than "any acceleration")."""
     if dt_s <= 0.0:
         return state
-    f = transition(dt_s)
-    q = np.diag(params.process_noise)
+    noise = np.array(params.process_noise, dtype=np.float64)
+    if accel_m_s2 is None:
+        f = transition(dt_s)
+        x = f @ state.x
+    else:
+        f = transition(dt_s, drag_per_s)
+        u = np.zeros(6)
+        ax, ay = accel_m_s2
+        u[0], u[1], u[3], u[4] = 0.5 * ax * dt_s**2, 0.5 * ay * dt_s**2, ax * dt_s, ay * dt_s
+        x = f @ state.x + u
+        if horizontal_velocity_noise is not None:
+            noise[3] = noise[4] = horizontal_velocity_noise
+    q = np.diag(noise)
     if params.process_noise_per_s:
         q = q * dt_s
-    return KalmanState(_frozen(f @ state.x), _frozen(f @ state.p @ f.T + q))
+    return KalmanState(_frozen(x), _frozen(f @ state.p @ f.T + q))
 
 
 def update(

@@ -53,6 +53,13 @@ class SensorParams:
     walk: a floor texture or a misalignment that stays all flight."""
     attitude_noise_rad: float = 0.002
     """Std of the theta/phi noise (the IMU attitude is good to about 0.1 degree)."""
+    attitude_offset_rad: tuple[float, float] = (0.0, 0.0)
+    """A constant (theta, phi) error of the reported attitude: the IMU's zero after a flat
+    trim on a floor that was not level (the drone then hovers truly tilted by the trim
+    error while reporting about level; default none: the navdata shows the true tilt)."""
+    attitude_offset_std_rad: float = 0.0
+    """Std of a per-flight (theta, phi) error of the reported attitude, drawn at the first
+    reading and added to ``attitude_offset_rad`` (0: none, and nothing drawn)."""
     psi_noise_rad: float = 0.003
     """Std of the psi (heading) noise."""
     psi_drift_rad_s: float = 0.0
@@ -82,6 +89,10 @@ class SensorParams:
         for name in ("sonar_outlier_prob", "sonar_dropout_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1]")
+        if not self.attitude_offset_std_rad >= 0.0:  # NaN too
+            raise ValueError(
+                f"attitude_offset_std_rad must not be negative, got {self.attitude_offset_std_rad}"
+            )
         if not self.velocity_lag_s >= 0.0:  # NaN too
             raise ValueError(f"velocity_lag_s must not be negative, got {self.velocity_lag_s}")
 
@@ -98,6 +109,8 @@ class SensorState:
     last_altitude_m: float = 0.0
     """The previous sonar reading (what a dropout repeats)."""
     lagged_velocity_m_s: tuple[float, float] | None = None
+    attitude_offset_rad: tuple[float, float] | None = None
+    """This flight's draw of ``attitude_offset_std_rad`` (None: not drawn yet)."""
     """The (forward, right) true velocity through ``velocity_lag_s`` (None: not started)."""
 
 
@@ -202,8 +215,16 @@ def measure(
             vx, vy = _heading_to_body(vx, vy, -vz_w, state.theta_rad, state.phi_rad)
         vx, vy = vx * params.velocity_scale, vy * params.velocity_scale
 
-    theta = state.theta_rad + params.attitude_noise_rad * float(noise[4])
-    phi = state.phi_rad + params.attitude_noise_rad * float(noise[5])
+    drawn = sensor_state.attitude_offset_rad
+    if drawn is None and params.attitude_offset_std_rad > 0.0:
+        # Drawn only when enabled, so the default stream of draws is unchanged.
+        d = rng.standard_normal(2) * params.attitude_offset_std_rad
+        drawn = (float(d[0]), float(d[1]))
+    off_theta, off_phi = params.attitude_offset_rad
+    if drawn is not None:
+        off_theta, off_phi = off_theta + drawn[0], off_phi + drawn[1]
+    theta = state.theta_rad + off_theta + params.attitude_noise_rad * float(noise[4])
+    phi = state.phi_rad + off_phi + params.attitude_noise_rad * float(noise[5])
     psi = wrap_angle(
         -state.yaw_rad
         + params.psi_offset_rad
@@ -230,6 +251,7 @@ def measure(
         last_time_s=state.time_s,
         last_altitude_m=altitude,
         lagged_velocity_m_s=lagged,
+        attitude_offset_rad=drawn,
     )
     return reading, new_sensor_state
 
