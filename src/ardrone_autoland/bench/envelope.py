@@ -56,6 +56,8 @@ ENVELOPE: tuple[Range, ...] = (
     Range("sensors.sonar_outlier_prob", 0.0, 0.02, 0.02, "none: carpet, assumed"),
     Range("sensors.sonar_dropout_prob", 0.0, 0.05, 0.05, "none: carpet, assumed"),
     Range("navdata_loss", 0.0, 0.05, 0.05, "none: Wi-Fi UDP loss, assumed"),
+    # Last, so that the draws above stay those of the envelope before it.
+    Range("sensors.attitude_offset_std_rad", 0.0, 0.01, 0.01, "none: flat trim, uneven floor"),
 )
 
 

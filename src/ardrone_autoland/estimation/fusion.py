@@ -121,7 +121,7 @@ class EstimatorParams:
     # the reported attitude, a = g tan(tilt) - drag v (tum_ardrone's prediction), instead
     # of staying constant; the optical flow then only corrects the model's error
     # (attitude_model_velocity_noise, (m/s)^2 per s) rather than being followed.
-    attitude_model: bool = False
+    attitude_model: bool = True
     attitude_model_drag_per_s: float = 0.58
     attitude_model_velocity_noise: float = 0.05
     # The model's missing acceleration (the IMU's zero, the airframe's asymmetry), fitted
