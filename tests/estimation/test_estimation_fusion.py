@@ -20,15 +20,22 @@ from ardrone_autoland.estimation import (
 P = EstimatorParams()
 
 
-def _nav(t: float, vx_fwd: float = 0.0, psi: float = 0.0, alt: float = 1.0) -> NavReading:
-    return NavReading(t, alt, vx_fwd, 0.0, 0.0, 0.0, 0.0, psi)
+def _nav(
+    t: float, vx_fwd: float = 0.0, psi: float = 0.0, alt: float = 1.0, theta: float = 0.0
+) -> NavReading:
+    return NavReading(t, alt, vx_fwd, 0.0, 0.0, theta, 0.0, psi)
+
+
+def _cruise_theta(v: float) -> float:
+    """The pitch that holds ``v`` against the attitude model's drag (nose down forward)."""
+    return -math.atan(P.attitude_model_drag_per_s * v / 9.81)
 
 
 def _fly(est, t0: float, t1: float, v: float, dt: float = 0.01):  # type: ignore[no-untyped-def]
     t = t0
     while t < t1 - 1e-9:
         t = round(t + dt, 6)
-        est = fuse_navdata(est, _nav(t, v), P)
+        est = fuse_navdata(est, _nav(t, v, theta=_cruise_theta(v)), P)
     return est
 
 

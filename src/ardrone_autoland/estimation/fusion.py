@@ -19,6 +19,10 @@ slope of the vision positions is the true velocity and the mean navdata velocity
 is the bias. Each full window moves the estimate of the bias (in the sensor's own
 horizontal frame, where it lives) part of the way there, and every reading is corrected by
 it before it is fused.
+
+Between readings the horizontal velocity follows the reported attitude (``attitude_model``:
+``a = g tan(tilt) - drag v``, with the acceleration that model misses fitted against the
+flow in ``estimation/attitude.py``), so the flow corrects a model instead of being followed.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from ardrone_autoland.estimation.kalman import (
     update_velocity,
     update_vision,
 )
+from ardrone_autoland.estimation.trim import GRAVITY_M_S2
 from ardrone_autoland.estimation.window import recent
 from ardrone_autoland.geometry import (
     body_velocity_to_world,
@@ -134,9 +139,6 @@ class EstimatorParams:
     attitude_bias_min_s: float = 3.0
     attitude_bias_max_speed_m_s: float = 0.12
     attitude_bias_max_std_m_s2: float = 0.008
-
-
-GRAVITY_M_S2 = 9.81
 
 
 @dataclass(frozen=True, slots=True, eq=False)
