@@ -55,8 +55,7 @@ class SensorParams:
     """Std of the theta/phi noise (the IMU attitude is good to about 0.1 degree)."""
     attitude_offset_rad: tuple[float, float] = (0.0, 0.0)
     """A constant (theta, phi) error of the reported attitude: the IMU's zero after a flat
-    trim on a floor that was not level (the drone then hovers truly tilted by the trim
-    error while reporting about level; default none: the navdata shows the true tilt)."""
+    trim on a floor that was not level (default none: the navdata shows the true tilt)."""
     attitude_offset_std_rad: float = 0.0
     """Std of a per-flight (theta, phi) error of the reported attitude, drawn at the first
     reading and added to ``attitude_offset_rad`` (0: none, and nothing drawn)."""
@@ -109,9 +108,9 @@ class SensorState:
     last_altitude_m: float = 0.0
     """The previous sonar reading (what a dropout repeats)."""
     lagged_velocity_m_s: tuple[float, float] | None = None
+    """The (forward, right) true velocity through ``velocity_lag_s`` (None: not started)."""
     attitude_offset_rad: tuple[float, float] | None = None
     """This flight's draw of ``attitude_offset_std_rad`` (None: not drawn yet)."""
-    """The (forward, right) true velocity through ``velocity_lag_s`` (None: not started)."""
 
 
 @dataclass(frozen=True, slots=True)
