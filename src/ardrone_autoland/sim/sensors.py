@@ -88,12 +88,10 @@ class SensorParams:
         for name in ("sonar_outlier_prob", "sonar_dropout_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be a probability in [0, 1]")
-        if not self.attitude_offset_std_rad >= 0.0:  # NaN too
-            raise ValueError(
-                f"attitude_offset_std_rad must not be negative, got {self.attitude_offset_std_rad}"
-            )
-        if not self.velocity_lag_s >= 0.0:  # NaN too
-            raise ValueError(f"velocity_lag_s must not be negative, got {self.velocity_lag_s}")
+        for name in ("attitude_offset_std_rad", "velocity_lag_s"):
+            value = getattr(self, name)
+            if not value >= 0.0:  # NaN too
+                raise ValueError(f"{name} must not be negative, got {value}")
 
 
 @dataclass(frozen=True, slots=True)
