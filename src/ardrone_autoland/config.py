@@ -461,6 +461,13 @@ _RULES_BY_NAME: dict[str, _Check] = {
     "vision_noise": _each(_positive),
     "initial_position_var_m2": _non_negative,
     "initial_velocity_var": _non_negative,
+    "flow_bias_var": _non_negative,
+    "accel_bias_var": _non_negative,
+    "flow_bias_noise": _non_negative,
+    "accel_bias_noise": _non_negative,
+    "biased_position_noise": _non_negative,
+    # 0 = the bias states never learn; a negative one would learn as if it were positive.
+    "bias_learn_max_std_m": _non_negative,
     "marker_size_m": _positive,
     "pad_small_size_m": _positive,
     "pad_first_small_id": _non_negative,

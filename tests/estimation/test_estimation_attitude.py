@@ -20,7 +20,8 @@ from ardrone_autoland.estimation.kalman import KalmanParams, KalmanState, predic
 
 G = 9.81
 DRAG = 0.58
-MODEL = replace(EstimatorParams(), attitude_model=True, flow_bias_gain=0.0)
+# The model with its bias fitted over a window (estimation/attitude.py), not as states.
+MODEL = replace(EstimatorParams(), attitude_model=True, flow_bias_gain=0.0, bias_states=False)
 
 
 def _flight(

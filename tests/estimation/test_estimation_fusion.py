@@ -9,6 +9,7 @@ import pytest
 
 from ardrone_autoland.estimation import (
     EstimatorParams,
+    EstimatorState,
     NavReading,
     VisionFix,
     estimate_at,
@@ -18,6 +19,8 @@ from ardrone_autoland.estimation import (
 )
 
 P = EstimatorParams()
+# The biases measured over windows of fixes and readings instead of as filter states.
+WINDOW = replace(P, bias_states=False)
 
 
 def _nav(
@@ -31,19 +34,21 @@ def _cruise_theta(v: float) -> float:
     return -math.atan(P.attitude_model_drag_per_s * v / 9.81)
 
 
-def _fly(est, t0: float, t1: float, v: float, dt: float = 0.01):  # type: ignore[no-untyped-def]
+def _fly(est, t0: float, t1: float, v: float, params: EstimatorParams = P, dt: float = 0.01):  # type: ignore[no-untyped-def]
     t = t0
     while t < t1 - 1e-9:
         t = round(t + dt, 6)
-        est = fuse_navdata(est, _nav(t, v, theta=_cruise_theta(v)), P)
+        est = fuse_navdata(est, _nav(t, v, theta=_cruise_theta(v)), params)
     return est
 
 
-def test_coasts_on_velocity_without_marker() -> None:
-    est = initial_estimator(0.0, (0.0, -1.0, 1.0), params=P)
-    est = _fly(est, 0.0, 1.0, 0.5)  # forward at yaw 0 = world +y
-    e = estimate_at(est, 1.0, P)
-    assert e.position_m[1] == pytest.approx(-0.5, abs=0.02)
+@pytest.mark.parametrize("params", [P, WINDOW], ids=["states", "window"])
+def test_coasts_on_velocity_without_marker(params: EstimatorParams) -> None:
+    est = initial_estimator(0.0, (0.0, -1.0, 1.0), params=params)
+    est = _fly(est, 0.0, 1.0, 0.5, params)  # forward at yaw 0 = world +y
+    e = estimate_at(est, 1.0, params)
+    # The bias states take a little of the first readings' surprise as flow bias.
+    assert e.position_m[1] == pytest.approx(-0.5, abs=0.03 if params.bias_states else 0.02)
     assert e.velocity_m_s[1] == pytest.approx(0.5, abs=0.01)
     assert e.last_fix_s is None and math.isinf(e.fix_age_s())
 
@@ -126,35 +131,74 @@ def _biased_hover(params: EstimatorParams, bias: tuple[float, float], psi: float
 
 @pytest.mark.parametrize("psi", [0.0, 0.7, -2.0])
 def test_learns_the_optical_flow_bias_against_the_fixes(psi: float) -> None:
-    est, _ = _biased_hover(P, (0.03, -0.02), psi, 8.0)
+    est, _ = _biased_hover(WINDOW, (0.03, -0.02), psi, 8.0)
     assert est.flow_bias_updates >= 5
     assert est.flow_bias_m_s[0] == pytest.approx(0.03, abs=0.004)
     assert est.flow_bias_m_s[1] == pytest.approx(-0.02, abs=0.004)
 
 
+@pytest.mark.parametrize("psi", [0.0, 0.7, -2.0])
+def test_the_bias_states_learn_the_optical_flow_bias(psi: float) -> None:
+    # The navdata noise is the paper's 0.05 (m/s)^2, so the state learns more slowly
+    # than the window's mean: half in 8 s, more than four fifths in 20 s.
+    for seconds, share in ((8.0, 0.5), (20.0, 0.8)):
+        est, _ = _biased_hover(P, (0.03, -0.02), psi, seconds)
+        assert 0.03 * share < est.flow_bias_m_s[0] < 0.031
+        assert -0.021 < est.flow_bias_m_s[1] < -0.02 * share
+    assert est.flow_bias_updates == 0  # the window observer is not used
+    assert est.accel_bias_m_s2 == pytest.approx((0.0, 0.0), abs=0.002)
+
+
+def _blind_drift_m(params: EstimatorParams) -> float:
+    """How far the estimate coasts in 2 s blind after a hover with a 4 cm/s flow bias."""
+    est, t = _biased_hover(params, (0.04, 0.0), 0.0, 8.0)
+    for k in range(30):  # 2 s blind at 15 Hz
+        reading = NavReading(t + (k + 1) / 15, 1.0, 0.04, 0.0, 0.0, 0.0, 0.0, 0.0)
+        est = fuse_navdata(est, reading, params)
+    return math.hypot(*estimate_at(est, t + 2.0, params).position_m[:2])
+
+
 def test_the_learned_bias_stops_the_blind_drift() -> None:
     # After the fixes stop (the blind end of a descent), the position coasts on navdata.
-    drift = {}
-    for gain in (0.0, P.flow_bias_gain):
-        params = replace(P, flow_bias_gain=gain)
-        est, t = _biased_hover(params, (0.04, 0.0), 0.0, 8.0)
-        for k in range(30):  # 2 s blind at 15 Hz
-            est = fuse_navdata(
-                est, NavReading(t + (k + 1) / 15, 1.0, 0.04, 0.0, 0.0, 0.0, 0.0, 0.0), params
-            )
-        drift[gain] = math.hypot(*estimate_at(est, t + 2.0, params).position_m[:2])
-    assert drift[0.0] > 0.06  # 4 cm/s for 2 s
-    assert drift[P.flow_bias_gain] < 0.01
+    assert _blind_drift_m(replace(WINDOW, flow_bias_gain=0.0)) > 0.06  # 4 cm/s for 2 s
+    assert _blind_drift_m(WINDOW) < 0.01
+    # The states: a filter that never learns its biases drifts as far; this one a third.
+    assert _blind_drift_m(replace(P, bias_learn_max_std_m=0.0)) > 0.06
+    assert _blind_drift_m(P) < 0.03
 
 
-def test_no_bias_is_learned_while_moving_fast() -> None:
-    est = initial_estimator(0.0, (0.0, -1.0, 1.0), params=P)
+def _fast_flight(params: EstimatorParams) -> EstimatorState:
+    est = initial_estimator(0.0, (0.0, -1.0, 1.0), params=params)
     for k in range(120):  # forward at 0.5 m/s (world +y), fixes agree, navdata reads +0.05
         t = round((k + 1) / 30, 6)
         if k % 2 == 0:
-            est = fuse_navdata(est, NavReading(t, 1.0, 0.55, 0.0, 0.0, 0.0, 0.0, 0.0), P)
-        est = fuse_vision(est, VisionFix(t - 0.1, (0.0, -1.0 + 0.5 * (t - 0.1), 1.0), 0.0), P)
+            reading = NavReading(t, 1.0, 0.55, 0.0, 0.0, 0.0, 0.0, 0.0)
+            est = fuse_navdata(est, reading, params)
+        est = fuse_vision(est, VisionFix(t - 0.1, (0.0, -1.0 + 0.5 * (t - 0.1), 1.0), 0.0), params)
+    return est
+
+
+def test_no_bias_is_learned_while_moving_fast() -> None:
+    est = _fast_flight(WINDOW)
     assert est.flow_bias_updates == 0 and est.flow_bias_m_s == (0.0, 0.0)
+    # The states learn only until the filter's own velocity passes the limit.
+    est = _fast_flight(P)
+    assert abs(est.flow_bias_m_s[0]) < 0.01 and abs(est.accel_bias_m_s2[0]) < 0.01
+
+
+def test_the_bias_states_learn_an_attitude_offset() -> None:
+    # Level and still over the marker, but theta reads 10 mrad nose-up: the attitude
+    # model sees a brake of g tan(0.01) the fixes do not; the state learns it.
+    est = initial_estimator(0.0, (0.0, 0.0, 1.0), params=P)
+    for k in range(450):
+        t = round((k + 1) / 30, 6)
+        if k % 2 == 0:
+            est = fuse_navdata(est, NavReading(t, 1.0, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0), P)
+        est = fuse_vision(est, VisionFix(t - 0.1, (0.0, 0.0, 1.0), 0.0), P)
+    forward, right = est.accel_bias_m_s2
+    assert forward == pytest.approx(9.81 * math.tan(0.01), abs=0.03)
+    assert right == pytest.approx(0.0, abs=0.005)
+    assert abs(estimate_at(est, t, P).velocity_m_s[1]) < 0.006
 
 
 def _hover_at(alt: float, seconds: float = 2.0):  # type: ignore[no-untyped-def]

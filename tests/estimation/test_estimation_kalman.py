@@ -12,6 +12,7 @@ from ardrone_autoland.estimation import (
     KalmanState,
     NavReading,
     fuse_altitude,
+    heading_map,
     predict,
     transition,
     update_navdata,
@@ -151,3 +152,41 @@ def test_velocity_rotation_with_pitch() -> None:
     assert np.linalg.norm(
         world_velocity(_reading(0.3, -0.4, 0.1, 0.1, -0.2, 1.0), 0.3)
     ) == pytest.approx(math.sqrt(0.09 + 0.16 + 0.01))
+
+
+def test_heading_map_is_heading_to_world() -> None:
+    from ardrone_autoland.geometry import heading_to_world
+
+    for yaw in (0.0, 0.7, -2.0):
+        m = heading_map(yaw)
+        assert m @ np.array([0.3, -0.1]) == pytest.approx(heading_to_world(0.3, -0.1, yaw))
+
+
+def test_bias_states_enter_the_flow_and_the_model() -> None:
+    s = KalmanState.create((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), P, bias_states=True)
+    assert s.x.shape == (10,) and s.p.shape == (10, 10) and s.has_biases
+    assert np.diag(s.p)[6:] == pytest.approx([P.flow_bias_var] * 2 + [P.accel_bias_var] * 2)
+    # The acceleration bias drives the velocity and the position through accel_map.
+    f = transition(0.1, 0.5, 10, heading_map(0.0))
+    assert f[3:5, 8:10] == pytest.approx(0.1 * heading_map(0.0))
+    assert f[0:2, 8:10] == pytest.approx(0.005 * heading_map(0.0))
+    biased = KalmanState(np.array([0, 0, 1, 0, 0, 0, 0.0, 0.0, 0.2, 0.0]), s.p)
+    out = predict(biased, 0.1, P, accel_m_s2=(0.0, 0.0), drag_per_s=0.5, accel_map=heading_map(0.0))
+    assert out.x[4] == pytest.approx(0.02)  # forward at yaw 0 is world +y
+    assert out.x[8] == pytest.approx(0.2)  # a random walk: the mean stays
+    # A velocity reading of v + M b: the flow's bias takes part of a reading's surprise.
+    read = update_navdata(s, 1.0, (0.0, 0.05, 0.0), P, heading_map(0.0))
+    assert read.x[6] > 0.0 and read.x[4] > 0.0
+    assert read.x[6] + read.x[4] < 0.05
+
+
+def test_a_consider_update_leaves_the_biases() -> None:
+    s = KalmanState.create((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), P, bias_states=True)
+    s = predict(s, 1.0, P, accel_m_s2=(0.0, 0.0), drag_per_s=0.5, accel_map=heading_map(0.0))
+    learned = update_vision(s, (0.0, 0.3, 1.0), P)
+    kept = update_vision(s, (0.0, 0.3, 1.0), P, learn_biases=False)
+    assert learned.x[8:] != pytest.approx(s.x[8:])  # the bias took part of the jump
+    assert np.array_equal(kept.x[6:], s.x[6:])
+    assert np.array_equal(kept.p[6:, 6:], s.p[6:, 6:])
+    assert kept.x[1] == pytest.approx(learned.x[1], abs=0.05)
+    assert np.all(np.linalg.eigvalsh(kept.p) > 0.0)

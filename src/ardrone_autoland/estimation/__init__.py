@@ -17,6 +17,7 @@ from ardrone_autoland.estimation.fusion import (
 from ardrone_autoland.estimation.kalman import (
     KalmanParams,
     KalmanState,
+    heading_map,
     predict,
     transition,
     update,
@@ -37,6 +38,7 @@ __all__ = [
     "fuse_altitude",
     "fuse_navdata",
     "fuse_vision",
+    "heading_map",
     "initial_estimator",
     "predict",
     "transition",

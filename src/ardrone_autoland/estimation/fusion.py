@@ -36,6 +36,7 @@ from ardrone_autoland.estimation.attitude import Sample, acceleration_bias
 from ardrone_autoland.estimation.kalman import (
     KalmanParams,
     KalmanState,
+    heading_map,
     predict,
     update_altitude,
     update_navdata,
@@ -139,6 +140,16 @@ class EstimatorParams:
     attitude_bias_min_s: float = 3.0
     attitude_bias_max_speed_m_s: float = 0.12
     attitude_bias_max_std_m_s2: float = 0.008
+    # Both biases as states of the filter instead (estimation/kalman.py): every fix, every
+    # reading and the model weigh them through the covariance, with the priors and random
+    # walks of KalmanParams. The window observer and the fit above are then not used.
+    bias_states: bool = True
+    # The bias states learn only while the filter is locked on the marker (horizontal
+    # position std below bias_learn_max_std_m) and slow (below bias_learn_max_speed_m_s):
+    # at speed the drag's, the lag's and the flow scale's errors look like a bias, and
+    # the first fixes' big correction of the dead-reckoned approach would leak into them.
+    bias_learn_max_std_m: float = 0.03
+    bias_learn_max_speed_m_s: float = 0.12
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -206,7 +217,9 @@ def initial_estimator(
 ) -> EstimatorState:
     """A filter that believes the drone is at ``position_m`` (marker frame), at rest."""
     params = params or EstimatorParams()
-    k = KalmanState.create(position_m, (0.0, 0.0, 0.0), params.kalman)
+    k = KalmanState.create(
+        position_m, (0.0, 0.0, 0.0), params.kalman, bias_states=params.bias_states
+    )
     return EstimatorState(
         kalman=k,
         time_s=time_s,
@@ -248,23 +261,38 @@ def _apply_reading(
     """Predict to the reading and fuse it; also the sonar altitude it gave (None: none).
     ``before`` is the reading before it: the attitude model takes the mean of the two."""
     k = _predict(k, reading.time_s - t0, offset, params, reading, before, accel_bias_m_s2)
+    flow_map = None
+    if k.has_biases:
+        # The state carries the bias: the reading goes in as measured.
+        flow_map = heading_map(yaw_from_psi(reading.psi_rad, offset))
+        bias_m_s = (0.0, 0.0)
+    learn = _learns_biases(k, params)
     v = world_velocity(corrected(reading, bias_m_s), offset)
     alt = reading.altitude_m
+    kp = params.kalman
     if previous_m is not None and min(abs(alt - previous_m), abs(alt - k.x[2])) > (
         params.sonar_jump_m
     ):
         # A jump away from both the last reading and the estimate: an echo (carpet, a
         # passing object). A real step (a table edge) is taken at the next reading.
-        return update_velocity(k, v, params.kalman), None
+        return update_velocity(k, v, kp, flow_map, learn), None
     if alt < params.sonar_min_valid_m:
-        k = update_velocity(k, v, params.kalman)
+        k = update_velocity(k, v, kp, flow_map, learn)
         if k.x[2] > params.sonar_min_valid_m:
             # At the sonar's floor (and not a lone jump there): the drone is lower than
             # that, whatever the filter coasted to. Hovering in the ground effect while
             # believing it is higher would never touch down.
-            k = update_altitude(k, params.sonar_min_valid_m, params.kalman)
+            k = update_altitude(k, params.sonar_min_valid_m, kp, learn)
         return k, None
-    return update_navdata(k, alt, v, params.kalman), alt
+    return update_navdata(k, alt, v, kp, flow_map, learn), alt
+
+
+def _learns_biases(k: KalmanState, params: EstimatorParams) -> bool:
+    """Whether an update may move the bias states (see ``bias_learn_max_std_m``)."""
+    if not k.has_biases:
+        return True
+    locked = max(float(k.p[0, 0]), float(k.p[1, 1])) < params.bias_learn_max_std_m**2
+    return locked and math.hypot(float(k.x[3]), float(k.x[4])) < params.bias_learn_max_speed_m_s
 
 
 def heading_thrust(reading: NavReading) -> tuple[float, float]:
@@ -302,6 +330,10 @@ def _predict(
     the attitude model is on and there is a reading; else constant velocity."""
     if not params.attitude_model or reading is None or not reading.flying:
         return predict(k, dt_s, params.kalman)
+    accel_map = None
+    if k.has_biases:
+        accel_map = heading_map(yaw_from_psi(reading.psi_rad, offset))
+        bias_m_s2 = (0.0, 0.0)  # the state's bias acts through accel_map
     return predict(
         k,
         dt_s,
@@ -309,6 +341,7 @@ def _predict(
         accel_m_s2=thrust_accel(offset, reading, other, bias_m_s2),
         drag_per_s=params.attitude_model_drag_per_s,
         horizontal_velocity_noise=params.attitude_model_velocity_noise,
+        accel_map=accel_map,
     )
 
 
@@ -345,7 +378,7 @@ def _apply_fix(
         float(np.max(np.diag(k.p)[:2])) < params.max_innovation_m**2
     ):
         return k, offset, False
-    k = update_vision(k, (x, y, z), params.kalman)
+    k = update_vision(k, (x, y, z), params.kalman, _learns_biases(k, params))
     if psi_rad is not None:
         measured = wrap_angle(fix.yaw_rad + psi_rad)
         offset = wrap_angle(offset + params.yaw_offset_gain * wrap_angle(measured - offset))
@@ -396,6 +429,20 @@ def fuse_navdata(
     )
     event = _Event(reading.time_s, reading, None, k, est.yaw_offset_rad, sonar)
     velocities = est.bias_velocities
+    if k.has_biases:
+        return _prune(
+            _with_state_biases(
+                replace(
+                    est,
+                    kalman=k,
+                    time_s=reading.time_s,
+                    last_reading=reading,
+                    sonar_m=sonar,
+                    history=(*est.history, event),
+                )
+            ),
+            params,
+        )
     if params.flow_bias_gain > 0.0:
         v = world_velocity(reading, est.yaw_offset_rad)
         yaw = yaw_from_psi(reading.psi_rad, est.yaw_offset_rad)
@@ -415,6 +462,13 @@ def fuse_navdata(
     if params.attitude_model and params.attitude_bias_window_s > 0.0:
         new = _measure_accel_bias(new, reading, params)
     return _prune(new, params)
+
+
+def _with_state_biases(est: EstimatorState) -> EstimatorState:
+    """``est`` reporting the biases of its filter's state (what the readings are, in
+    effect, corrected by)."""
+    k = est.kalman
+    return replace(est, flow_bias_m_s=k.flow_bias_m_s, accel_bias_m_s2=k.accel_bias_m_s2)
 
 
 def _measure_accel_bias(
@@ -520,6 +574,8 @@ def fuse_vision(est: EstimatorState, fix: VisionFix, params: EstimatorParams) ->
         fixes=est.fixes + 1,
         history=tuple(events),
     )
+    if k.has_biases:
+        return _with_state_biases(new)
     if params.flow_bias_gain <= 0.0 or (est.bias_fixes and fix.capture_s <= est.bias_fixes[-1][0]):
         return new
     x, y, _ = fix.position_m

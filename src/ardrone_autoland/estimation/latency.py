@@ -46,7 +46,10 @@ class LatencyParams:
     # window's pairs, and the fit's contrast (relative cost rise ``resolution_s`` away).
     min_motion_m2: float = 0.002
     min_contrast: float = 0.01
-    resolution_s: float = 0.03
+    # At 30 ms, noisy flow flattened the cost so much that 17 of 200 envelope flights
+    # (seed 5151), all with 0.17-0.30 s of latency, never passed: the cost is about
+    # quadratic, so 60 ms away its rise is four times larger for the same minimum.
+    resolution_s: float = 0.06
 
 
 @dataclass(frozen=True, slots=True)
