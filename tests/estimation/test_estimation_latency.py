@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ P = lat.LatencyParams()
 
 
 def _flight(
-    latency_s: float, yaw_offset_rad: float = 0.0, speed: float = 0.3
+    latency_s: float, yaw_offset_rad: float = 0.0, speed: float = 0.3, flow_noise_m_s: float = 0.02
 ) -> lat.LatencySamples:
     """Navdata at 15 Hz (compass frame) and fixes at 30 fps received latency_s late."""
     rng = np.random.default_rng(1)
@@ -31,7 +32,7 @@ def _flight(
         vx, vy = velocity(t)
         # What navdata says in the compass frame: the marker frame turned back by the offset.
         cvx, cvy = c * vx - s * vy, s * vx + c * vy
-        noise = rng.normal(0.0, 0.02, 2)
+        noise = rng.normal(0.0, flow_noise_m_s, 2)
         samples = lat.add_velocity(samples, t, cvx + noise[0], cvy + noise[1], P)
     for k in range(1, 115):
         t = k / 30.0
@@ -60,3 +61,12 @@ def test_the_yaw_offset_turns_the_navdata_into_the_marker_frame() -> None:
 def test_no_motion_no_estimate() -> None:
     assert lat.estimate_latency(_flight(0.1, speed=0.0), P) is None
     assert lat.estimate_latency(lat.LatencySamples(), P) is None
+
+
+def test_a_slow_flight_on_noisy_flow_is_measured() -> None:
+    # 5 cm/s of swing on 6 cm/s of flow noise: the cost is flat, its rise 30 ms from the
+    # minimum below min_contrast; 60 ms away (the default) it is four times larger.
+    samples = _flight(0.25, speed=0.05, flow_noise_m_s=0.06)
+    assert lat.estimate_latency(samples, replace(P, resolution_s=0.03)) is None
+    estimate = lat.estimate_latency(samples, P)
+    assert estimate is not None and estimate.latency_s == pytest.approx(0.25, abs=0.025)
