@@ -4,6 +4,8 @@ bias (from the marker fixes)."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from ardrone_autoland.bench import TrialResult, run_trial
@@ -40,19 +42,26 @@ def test_no_measurement_when_told_not_to() -> None:
 
 
 @pytest.mark.slow
-def test_learns_the_optical_flow_bias() -> None:
+@pytest.mark.parametrize("bias_states", [True, False], ids=["states", "window"])
+def test_learns_the_optical_flow_bias(bias_states: bool) -> None:
     # A strong constant bias (no random walk): the truth to compare with.
     sensors = SensorParams(flow_bias_std_m_s=0.0, flow_bias_offset_m_s=(0.035, -0.025))
-    result = _fly(Scenario(video_latency_s=0.1, sensors=sensors), 2)
+    scenario = Scenario(video_latency_s=0.1, sensors=sensors)
+    spec = BenchSpec(base=scenario, landing={"estimator": {"bias_states": bias_states}})
+    result = run_trial(*trial_setup(spec, 2, 0))
     assert result.success, result.summary()
     assert result.flow_bias_m_s is not None and result.true_flow_bias_m_s is not None
     learned, truth = result.flow_bias_m_s, result.true_flow_bias_m_s
     assert max(abs(t) for t in truth) > 0.01  # there was something to learn
     assert truth == pytest.approx((0.035, -0.025))
-    # Learned over the ~6 s the marker is in view, a window a second, a third of the way
-    # each time: most of the way there.
     for est, true in zip(learned, truth, strict=True):
-        assert est == pytest.approx(true, abs=0.3 * abs(true) + 0.003)
+        if bias_states:
+            # The state weighs the flow at the paper's navdata noise, 0.05-0.1 (m/s)^2:
+            # over the ~6 s the marker is in view it learns about half.
+            assert 0.45 * abs(true) < est * math.copysign(1.0, true) < 0.8 * abs(true)
+        else:
+            # A window a second, a third of the way each time: most of the way there.
+            assert est == pytest.approx(true, abs=0.3 * abs(true) + 0.003)
 
 
 @pytest.mark.slow
