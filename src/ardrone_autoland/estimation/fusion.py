@@ -429,21 +429,7 @@ def fuse_navdata(
     )
     event = _Event(reading.time_s, reading, None, k, est.yaw_offset_rad, sonar)
     velocities = est.bias_velocities
-    if k.has_biases:
-        return _prune(
-            _with_state_biases(
-                replace(
-                    est,
-                    kalman=k,
-                    time_s=reading.time_s,
-                    last_reading=reading,
-                    sonar_m=sonar,
-                    history=(*est.history, event),
-                )
-            ),
-            params,
-        )
-    if params.flow_bias_gain > 0.0:
+    if params.flow_bias_gain > 0.0 and not k.has_biases:
         v = world_velocity(reading, est.yaw_offset_rad)
         yaw = yaw_from_psi(reading.psi_rad, est.yaw_offset_rad)
         keep_s = params.flow_bias_window_s + params.history_s
@@ -459,7 +445,9 @@ def fuse_navdata(
         history=(*est.history, event),
         bias_velocities=velocities,
     )
-    if params.attitude_model and params.attitude_bias_window_s > 0.0:
+    if k.has_biases:
+        new = _with_state_biases(new)
+    elif params.attitude_model and params.attitude_bias_window_s > 0.0:
         new = _measure_accel_bias(new, reading, params)
     return _prune(new, params)
 
