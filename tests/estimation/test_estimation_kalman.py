@@ -190,3 +190,10 @@ def test_a_consider_update_leaves_the_biases() -> None:
     assert np.array_equal(kept.p[6:, 6:], s.p[6:, 6:])
     assert kept.x[1] == pytest.approx(learned.x[1], abs=0.05)
     assert np.all(np.linalg.eigvalsh(kept.p) > 0.0)
+
+
+def test_position_and_velocity_are_three_states_with_the_biases() -> None:
+    s = KalmanState.create((1.0, 2.0, 3.0), (0.1, 0.2, 0.3), P, bias_states=True)
+    assert s.position_m.tolist() == [1.0, 2.0, 3.0]
+    assert s.velocity_m_s.tolist() == [0.1, 0.2, 0.3]
+    assert s.flow_bias_m_s == (0.0, 0.0) and s.accel_bias_m_s2 == (0.0, 0.0)

@@ -112,7 +112,7 @@ class KalmanState:
 
     @property
     def velocity_m_s(self) -> FloatArray:
-        return self.x[3:]
+        return self.x[3:6]
 
 
 def heading_map(yaw_rad: float) -> FloatArray:
