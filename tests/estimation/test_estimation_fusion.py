@@ -139,7 +139,7 @@ def test_learns_the_optical_flow_bias_against_the_fixes(psi: float) -> None:
 
 @pytest.mark.parametrize("psi", [0.0, 0.7, -2.0])
 def test_the_bias_states_learn_the_optical_flow_bias(psi: float) -> None:
-    # The navdata noise is the paper's 0.05 (m/s)^2, so the state learns more slowly
+    # The navdata noise is the paper's 0.05-0.1 (m/s)^2, so the state learns more slowly
     # than the window's mean: half in 8 s, more than four fifths in 20 s.
     for seconds, share in ((8.0, 0.5), (20.0, 0.8)):
         est, _ = _biased_hover(P, (0.03, -0.02), psi, seconds)
