@@ -19,6 +19,7 @@ from ardrone_autoland.estimation import (
     update_vision,
     world_velocity,
 )
+from ardrone_autoland.geometry import heading_to_world
 
 P = KalmanParams()
 
@@ -155,8 +156,6 @@ def test_velocity_rotation_with_pitch() -> None:
 
 
 def test_heading_map_is_heading_to_world() -> None:
-    from ardrone_autoland.geometry import heading_to_world
-
     for yaw in (0.0, 0.7, -2.0):
         m = heading_map(yaw)
         assert m @ np.array([0.3, -0.1]) == pytest.approx(heading_to_world(0.3, -0.1, yaw))

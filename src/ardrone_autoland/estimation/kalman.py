@@ -32,6 +32,10 @@ FloatArray = NDArray[np.float64]
 
 H_NAVDATA = np.hstack([np.zeros((4, 2)), np.eye(4)])
 H_VISION = np.hstack([np.eye(3), np.zeros((3, 3))])
+# Where the optional bias states sit after [x, y, z, vx, vy, vz].
+_STATES = 6
+_FLOW = slice(6, 8)
+_ACCEL = slice(8, 10)
 
 
 def _frozen(a: FloatArray) -> FloatArray:
@@ -83,7 +87,7 @@ class KalmanState:
         bias_states: bool = False,
     ) -> KalmanState:
         params = params or KalmanParams()
-        bias = np.zeros(4 if bias_states else 0)
+        bias = np.zeros(_ACCEL.stop - _STATES if bias_states else 0)
         x = np.concatenate([np.asarray(position_m, float), np.asarray(velocity_m_s, float), bias])
         if p is None:
             var = [params.initial_position_var_m2] * 3 + [params.initial_velocity_var] * 3
@@ -94,17 +98,17 @@ class KalmanState:
 
     @property
     def has_biases(self) -> bool:
-        return self.x.size > 6
+        return self.x.size > _STATES
 
     @property
     def flow_bias_m_s(self) -> tuple[float, float]:
         """(forward, right); zero without the bias states."""
-        return (float(self.x[6]), float(self.x[7])) if self.has_biases else (0.0, 0.0)
+        return _pair(self.x[_FLOW]) if self.has_biases else (0.0, 0.0)
 
     @property
     def accel_bias_m_s2(self) -> tuple[float, float]:
         """(forward, right); zero without the bias states."""
-        return (float(self.x[8]), float(self.x[9])) if self.has_biases else (0.0, 0.0)
+        return _pair(self.x[_ACCEL]) if self.has_biases else (0.0, 0.0)
 
     @property
     def position_m(self) -> FloatArray:
@@ -113,6 +117,10 @@ class KalmanState:
     @property
     def velocity_m_s(self) -> FloatArray:
         return self.x[3:6]
+
+
+def _pair(a: FloatArray) -> tuple[float, float]:
+    return float(a[0]), float(a[1])
 
 
 def heading_map(yaw_rad: float) -> FloatArray:
@@ -131,9 +139,9 @@ def transition(
     if drag_per_s > 0.0:
         f[3, 3] = f[4, 4] = 1.0 - drag_per_s * dt_s
         f[0, 3] = f[1, 4] = dt_s - 0.5 * drag_per_s * dt_s * dt_s
-    if accel_map is not None and size > 6:
-        f[3:5, 8:10] = accel_map * dt_s
-        f[0:2, 8:10] = accel_map * (0.5 * dt_s * dt_s)
+    if accel_map is not None and size > _STATES:
+        f[3:5, _ACCEL] = accel_map * dt_s
+        f[0:2, _ACCEL] = accel_map * (0.5 * dt_s * dt_s)
     return f
 
 
@@ -159,7 +167,7 @@ def predict(
         return state
     size = state.x.size
     noise = np.array(params.process_noise, dtype=np.float64)
-    if size > 6:
+    if size > _STATES:
         noise[0] = noise[1] = params.biased_position_noise
         extra = [params.flow_bias_noise] * 2 + [params.accel_bias_noise] * 2
         noise = np.concatenate([noise, extra])
@@ -194,7 +202,7 @@ def update(
     s = h @ state.p @ h.T + r
     k = np.linalg.solve(s.T, (state.p @ h.T).T).T  # P H^T S^-1 without forming S^-1
     if not learn_biases:
-        k[6:] = 0.0
+        k[_STATES:] = 0.0
     x = state.x + k @ y
     i_kh = np.eye(state.x.size) - k @ h
     p = i_kh @ state.p @ i_kh.T + k @ r @ k.T
@@ -232,9 +240,9 @@ def update_velocity(
 
 def _navdata_h(size: int, flow_map: FloatArray | None) -> FloatArray:
     h = _pad(H_NAVDATA, size)
-    if flow_map is not None and size > 6:
+    if flow_map is not None and size > _STATES:
         h = h.copy()
-        h[1:3, 6:8] = flow_map
+        h[1:3, _FLOW] = flow_map
     return h
 
 
