@@ -419,13 +419,112 @@ def _transitions(state: SimState, params: DynamicsParams, rng: np.random.Generat
     return state
 
 
+def _integrate_unpowered(
+    state: SimState,
+    dt_s: float,
+    params: DynamicsParams,
+    wind_m_s: Vec2,
+    gust_m_s: Vec2,
+    hover_drift_m_s: Vec2,
+) -> SimState:
+    """Motors off: free fall with drag, attitude settles; on the ground everything stops."""
+    x, y, z = state.position_m
+    vx, vy, vz = state.velocity_m_s
+    theta, phi, yaw, yaw_rate = state.theta_rad, state.phi_rad, state.yaw_rad, state.yaw_rate_rad_s
+    battery = max(0.0, state.battery_pct - params.battery_drain_idle_pct_s * dt_s)
+    if z > 0.0 or vz > 0.0:
+        ax = -params.drag_per_s * (vx - wind_m_s[0])
+        ay = -params.drag_per_s * (vy - wind_m_s[1])
+        vz -= GRAVITY_M_S2 * dt_s
+        vx += ax * dt_s
+        vy += ay * dt_s
+        x += vx * dt_s
+        y += vy * dt_s
+        z += vz * dt_s
+    if z <= 0.0:
+        z, vx, vy, vz = 0.0, 0.0, 0.0, 0.0
+        theta = _lag(theta, 0.0, dt_s, params.attitude_time_constant_s)
+        phi = _lag(phi, 0.0, dt_s, params.attitude_time_constant_s)
+    yaw_rate = 0.0 if z <= 0.0 else yaw_rate
+    yaw = wrap_angle(yaw + yaw_rate * dt_s)
+    return replace(
+        state,
+        position_m=(x, y, z),
+        velocity_m_s=(vx, vy, vz),
+        theta_rad=theta,
+        phi_rad=phi,
+        yaw_rad=yaw,
+        yaw_rate_rad_s=yaw_rate,
+        battery_pct=battery,
+        gust_m_s=gust_m_s,
+        hover_drift_m_s=hover_drift_m_s,
+    )
+
+
+def _attitude_reference(
+    state: SimState, params: DynamicsParams, battery_pct: float, hover_drift_m_s: Vec2
+) -> tuple[float, float, float]:
+    """The (theta, phi, yaw rate) the firmware steers to: its own optical-flow hover hold,
+    or the progressive command plus the flight's trim error."""
+    cs, cmd, g = state.ctrl_state, state.active, GRAVITY_M_S2
+    emax = params.euler_angle_max_rad
+    hover_hold = cs in (CtrlState.HOVERING, CtrlState.TRANS_TAKEOFF, CtrlState.TRANS_LANDING) or (
+        cs is CtrlState.FLYING and not cmd.progressive
+    )
+    if hover_hold:
+        # Optical-flow velocity hold: drive the (drift-corrupted) ground velocity to 0.
+        vx, vy, _ = state.velocity_m_s
+        dx, dy = hover_drift_m_s
+        c, s = math.cos(state.yaw_rad), math.sin(state.yaw_rad)
+        # Velocity in the level heading frame (forward, right); see geometry.world_to_heading.
+        v_fwd = -s * vx + c * vy
+        v_right = c * vx + s * vy
+        d_fwd = -s * dx + c * dy
+        d_right = c * dx + s * dy
+        theta_ref = _clip(params.hover_gain_per_s * (v_fwd - d_fwd) / g, -emax, emax)
+        phi_ref = _clip(-params.hover_gain_per_s * (v_right - d_right) / g, -emax, emax)
+        return theta_ref, phi_ref, 0.0
+    used = 1.0 - battery_pct / 100.0
+    theta_ref = (
+        _clip(cmd.pitch, -1.0, 1.0) * emax
+        + state.trim_error_rad[0]
+        + params.battery_trim_sag_rad * used
+    )
+    phi_ref = _clip(cmd.roll, -1.0, 1.0) * emax + state.trim_error_rad[1]
+    return theta_ref, phi_ref, -_clip(cmd.yaw, -1.0, 1.0) * params.control_yaw_rad_s
+
+
+def _vz_reference(state: SimState, params: DynamicsParams, on_ground: bool) -> float:
+    """The climb rate the firmware steers to in this control state."""
+    cs, cmd, z = state.ctrl_state, state.active, state.position_m[2]
+    if cs is CtrlState.TRANS_TAKEOFF:
+        vz_ref = (
+            0.0
+            if on_ground and state.time_s - state.state_since_s < params.takeoff_spinup_s
+            else params.takeoff_vz_m_s
+        )
+        # Ease into the hover altitude rather than overshoot it.
+        vz_ref = min(vz_ref, 2.0 * max(0.0, params.takeoff_altitude_m - z) + 0.02)
+    elif cs is CtrlState.TRANS_LANDING:
+        vz_ref = -params.landing_vz_m_s
+    elif cmd.progressive:
+        vz_ref = _clip(cmd.gaz, -1.0, 1.0) * params.control_vz_max_m_s
+    else:
+        vz_ref = 0.0
+    if vz_ref > 0.0:
+        # The firmware's altitude limit is a soft ceiling: the climb rate fades near it.
+        vz_ref = min(vz_ref, max(0.0, 2.0 * (params.altitude_max_m - z)))
+    if vz_ref < 0.0 and z <= params.altitude_min_m and cs is not CtrlState.TRANS_LANDING:
+        vz_ref = 0.0
+    return vz_ref
+
+
 def _integrate(
     state: SimState, dt_s: float, params: DynamicsParams, rng: np.random.Generator
 ) -> SimState:
     """One sub-step of the physics for the current ctrl_state and active command."""
     x, y, z = state.position_m
     vx, vy, vz = state.velocity_m_s
-    cmd = state.active
     cs = state.ctrl_state
     g = GRAVITY_M_S2
 
@@ -449,43 +548,9 @@ def _integrate(
     battery = state.battery_pct
 
     if state.emergency or cs not in _AIRBORNE_STATES:
-        # Motors off: free fall with drag, attitude settles; on the ground everything stops.
-        battery = max(0.0, battery - params.battery_drain_idle_pct_s * dt_s)
-        if z > 0.0 or vz > 0.0:
-            ax = -params.drag_per_s * (vx - wind_x)
-            ay = -params.drag_per_s * (vy - wind_y)
-            vz -= g * dt_s
-            vx += ax * dt_s
-            vy += ay * dt_s
-            x += vx * dt_s
-            y += vy * dt_s
-            z += vz * dt_s
-        if z <= 0.0:
-            z, vx, vy, vz = 0.0, 0.0, 0.0, 0.0
-            theta = _lag(theta, 0.0, dt_s, params.attitude_time_constant_s)
-            phi = _lag(phi, 0.0, dt_s, params.attitude_time_constant_s)
-        yaw_rate = 0.0 if z <= 0.0 else yaw_rate
-        yaw = wrap_angle(yaw + yaw_rate * dt_s)
-        return replace(
-            state,
-            position_m=(x, y, z),
-            velocity_m_s=(vx, vy, vz),
-            theta_rad=theta,
-            phi_rad=phi,
-            yaw_rad=yaw,
-            yaw_rate_rad_s=yaw_rate,
-            battery_pct=battery,
-            gust_m_s=(gx, gy),
-            hover_drift_m_s=(dx, dy),
-        )
+        return _integrate_unpowered(state, dt_s, params, (wind_x, wind_y), (gx, gy), (dx, dy))
 
     battery = max(0.0, battery - params.battery_drain_flying_pct_s * dt_s)
-    emax = params.euler_angle_max_rad
-    c, s = math.cos(yaw), math.sin(yaw)
-    # Velocity in the level heading frame (forward, right); see geometry.world_to_heading.
-    v_fwd = -s * vx + c * vy
-    v_right = c * vx + s * vy
-
     on_ground = z <= 0.0
     if (
         cs is CtrlState.TRANS_TAKEOFF
@@ -493,45 +558,8 @@ def _integrate(
     ):
         # Spinning up on the ground.
         on_ground = True
-    hover_hold = cs in (CtrlState.HOVERING, CtrlState.TRANS_TAKEOFF, CtrlState.TRANS_LANDING) or (
-        cs is CtrlState.FLYING and not cmd.progressive
-    )
-    if hover_hold:
-        # Optical-flow velocity hold: drive the (drift-corrupted) ground velocity to 0.
-        d_fwd = -s * dx + c * dy
-        d_right = c * dx + s * dy
-        theta_ref = _clip(params.hover_gain_per_s * (v_fwd - d_fwd) / g, -emax, emax)
-        phi_ref = _clip(-params.hover_gain_per_s * (v_right - d_right) / g, -emax, emax)
-        yaw_rate_ref = 0.0
-    else:
-        used = 1.0 - battery / 100.0
-        theta_ref = (
-            _clip(cmd.pitch, -1.0, 1.0) * emax
-            + state.trim_error_rad[0]
-            + params.battery_trim_sag_rad * used
-        )
-        phi_ref = _clip(cmd.roll, -1.0, 1.0) * emax + state.trim_error_rad[1]
-        yaw_rate_ref = -_clip(cmd.yaw, -1.0, 1.0) * params.control_yaw_rad_s
-
-    if cs is CtrlState.TRANS_TAKEOFF:
-        vz_ref = (
-            0.0
-            if on_ground and state.time_s - state.state_since_s < params.takeoff_spinup_s
-            else params.takeoff_vz_m_s
-        )
-        # Ease into the hover altitude rather than overshoot it.
-        vz_ref = min(vz_ref, 2.0 * max(0.0, params.takeoff_altitude_m - z) + 0.02)
-    elif cs is CtrlState.TRANS_LANDING:
-        vz_ref = -params.landing_vz_m_s
-    elif cmd.progressive:
-        vz_ref = _clip(cmd.gaz, -1.0, 1.0) * params.control_vz_max_m_s
-    else:
-        vz_ref = 0.0
-    if vz_ref > 0.0:
-        # The firmware's altitude limit is a soft ceiling: the climb rate fades near it.
-        vz_ref = min(vz_ref, max(0.0, 2.0 * (params.altitude_max_m - z)))
-    if vz_ref < 0.0 and z <= params.altitude_min_m and cs is not CtrlState.TRANS_LANDING:
-        vz_ref = 0.0
+    theta_ref, phi_ref, yaw_rate_ref = _attitude_reference(state, params, battery, (dx, dy))
+    vz_ref = _vz_reference(state, params, on_ground)
 
     theta = _lag(theta, theta_ref, dt_s, params.attitude_time_constant_s)
     phi = _lag(phi, phi_ref, dt_s, params.attitude_time_constant_s)
