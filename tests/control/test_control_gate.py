@@ -7,8 +7,9 @@ import math
 from dataclasses import replace
 
 from ardrone_autoland.control import ControllerConfig, ControllerState, Observation, Phase, step
-from ardrone_autoland.control.phases import enter, gate_open, landing_point
+from ardrone_autoland.control.phases import enter, gate_open, gate_tolerance, landing_point
 from ardrone_autoland.control.step import velocity_to_tilt
+from ardrone_autoland.control.types import LoopResponse
 from ardrone_autoland.estimation import Estimate
 
 CFG = ControllerConfig()
@@ -216,3 +217,22 @@ def test_off_the_centre_below_the_marker_band_it_climbs_back_to_the_gate() -> No
     # Committed, it does not: the gate cleared it to land.
     cmd, _ = step(descending(committed_s=4.5), o, back)
     assert cmd.gaz <= 0.0
+
+
+def test_the_gate_tightens_with_the_measured_delay() -> None:
+    quick = LoopResponse(latency_s=0.1, time_constant_s=0.12, tilt_gain_rad=0.21)
+    slow = LoopResponse(latency_s=0.3, time_constant_s=0.12, tilt_gain_rad=0.21)
+    o = obs(5.0, (0.015, 0.0, 0.45), fix_s=4.95)
+    assert gate_tolerance(o, CFG) == CFG.gate_tolerance_m  # not measured yet: the lead is 0.3 s
+    quick_o, slow_o = replace(o, response=quick), replace(o, response=slow)
+    assert math.isclose(gate_tolerance(quick_o, CFG), 0.02)  # 0.1 + 0.2 s of fall
+    assert math.isclose(gate_tolerance(slow_o, CFG), 0.02 * 0.3 / 0.5)
+    # 1.5 cm off and still: through the gate at 100 ms of delay, held at 300 ms.
+    assert gate_open(quick_o, CFG) and not gate_open(slow_o, CFG)
+    cmd, s = step(descending(gate_since_s=4.5), slow_o, CFG)
+    assert not s.committed and cmd.gaz == 0.0
+    cmd, s = step(descending(gate_since_s=4.5), quick_o, CFG)
+    assert s.committed and cmd.gaz < 0.0
+    # Switched off, the tolerance is gate_tolerance_m whatever the delay.
+    fixed = replace(CFG, gate_tolerance_per_lead=False)
+    assert gate_tolerance(slow_o, fixed) == 0.02 and gate_open(slow_o, fixed)

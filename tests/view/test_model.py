@@ -42,7 +42,7 @@ def test_gate_wait_names_the_landing_point_and_the_tolerance() -> None:
     # gate_lead_s ahead is 1 cm + 0.07 m/s * 0.3 s = 3.1 cm.
     est = _estimate(0.01, 0.0, 0.45, vx=0.07)
     reason = wait_reason(_descend(gate_since_s=9.0), est, config)
-    assert reason == "gate: landing point 3.1 cm > 2 cm"
+    assert reason == "gate: landing point 3.1 cm > 2.0 cm"
 
 
 def test_no_wait_once_committed_or_below_the_gate() -> None:

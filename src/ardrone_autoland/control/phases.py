@@ -99,6 +99,12 @@ class ControllerConfig:
     gate_altitude_m: float = 0.55
     gate_tolerance_m: float = 0.02
     gate_lead_s: float = 0.3
+    # The gate opens the first moment the landing point is inside it, so commits sit at
+    # its edge, and the longer the drone's delay the further it drifts from there before
+    # its hold acts: the tolerance shrinks in proportion as the landing lead grows past
+    # gate_lead_s (2 cm at 0.3 s, 1.2 cm at 0.5 s: 300 ms of command latency). Measured
+    # in docs/tuning.md ("The gate's tolerance").
+    gate_tolerance_per_lead: bool = True
     gate_max_wait_s: float = 8.0
     # The gate opens only slower than this (0: twice settle_speed_m_s): the landing point
     # leads by the delay, but the blind band takes a second to cross.
@@ -392,9 +398,17 @@ def landing_point_ok(obs: Observation, config: ControllerConfig) -> bool:
     return slow and math.hypot(*landing_point(obs, config)) < config.touchdown_tolerance_m
 
 
+def gate_tolerance(obs: Observation, config: ControllerConfig) -> float:
+    """``gate_tolerance_m`` at a landing lead of ``gate_lead_s``, smaller in proportion to
+    a longer lead (a longer measured delay), with ``gate_tolerance_per_lead``."""
+    if not config.gate_tolerance_per_lead:
+        return config.gate_tolerance_m
+    return config.gate_tolerance_m * config.gate_lead_s / landing_lead_s(obs, config)
+
+
 def gate_open(obs: Observation, config: ControllerConfig) -> bool:
-    """Tightly over the centre where it will land: the position predicted ``gate_lead_s``
-    ahead within ``gate_tolerance_m``, slow, aligned, with a fresh marker fix."""
+    """Tightly over the centre where it will land: the position predicted the landing
+    lead ahead within ``gate_tolerance``, slow, aligned, with a fresh marker fix."""
     x, y, _ = obs.estimate.position_m
     vx, vy, _ = obs.estimate.velocity_m_s
     px, py = landing_point(obs, config)
@@ -405,12 +419,13 @@ def gate_open(obs: Observation, config: ControllerConfig) -> bool:
     )
     slow = math.hypot(vx, vy) < limit
     aligned = abs(yaw_error(obs, config)) < config.align_tolerance_rad
+    tolerance = gate_tolerance(obs, config)
     return (
         marker_seen(obs, config)
         and slow
         and aligned
-        and math.hypot(x, y) < config.gate_tolerance_m
-        and math.hypot(px, py) < config.gate_tolerance_m
+        and math.hypot(x, y) < tolerance
+        and math.hypot(px, py) < tolerance
     )
 
 

@@ -98,13 +98,13 @@ def wait_reason(
     if gate and at_gate and state.gate_since_s is not None:
         px, py = phases.landing_point(obs, config)
         lp_cm = math.hypot(px, py) * 100.0
-        tol_cm = config.gate_tolerance_m * 100.0
+        tol_cm = phases.gate_tolerance(obs, config) * 100.0
         if not seen:
             return "gate: waiting for a fresh marker fix"
         if lp_cm >= tol_cm:
-            return f"gate: landing point {lp_cm:.1f} cm > {tol_cm:.0f} cm"
+            return f"gate: landing point {lp_cm:.1f} cm > {tol_cm:.1f} cm"
         if off_cm >= tol_cm:
-            return f"gate: position {off_cm:.1f} cm > {tol_cm:.0f} cm"
+            return f"gate: position {off_cm:.1f} cm > {tol_cm:.1f} cm"
         if abs(phases.yaw_error(obs, config)) >= config.align_tolerance_rad:
             return "gate: yaw not aligned"
         vx, vy, _ = estimate.velocity_m_s
