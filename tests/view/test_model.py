@@ -45,6 +45,18 @@ def test_gate_wait_names_the_landing_point_and_the_tolerance() -> None:
     assert reason == "gate: landing point 3.1 cm > 2.0 cm"
 
 
+def test_the_gate_reason_uses_the_measured_delay_as_the_controller_does() -> None:
+    # 1.5 cm off and still: inside the 2 cm gate of a quick drone, outside the 1.2 cm one
+    # at 300 ms of measured delay (the lead is 0.3 + 0.2 s of fall).
+    model = ViewModel(LandingConfig())
+    tick = {**_tick(10.0, _estimate(0.015, 0.0, 0.45)), "controller": _descend(gate_since_s=9.0)}
+    model.feed("tick", 10.0, tick)
+    assert not str(model.snapshot()["wait"]).startswith("gate: landing point")
+    response = {"latency_s": 0.3, "time_constant_s": 0.12, "tilt_gain_rad": 0.21, "trim_rad": None}
+    model.feed("response", 10.0, response)
+    assert model.snapshot()["wait"] == "gate: landing point 1.5 cm > 1.2 cm"
+
+
 def test_no_wait_once_committed_or_below_the_gate() -> None:
     config = ControllerConfig()
     est = _estimate(0.01, 0.0, 0.45, vx=0.07)

@@ -9,9 +9,11 @@ counted in :attr:`ReplayReport.skipped_records`; the replay goes on with the res
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from ardrone_autoland.control.types import LoopResponse
 from ardrone_autoland.recorder.codec import from_jsonable, to_jsonable
 from ardrone_autoland.recorder.reader import Flight
 
@@ -19,6 +21,17 @@ if TYPE_CHECKING:
     from ardrone_autoland.config import LandingConfig
     from ardrone_autoland.control.pilot import PilotState
     from ardrone_autoland.mission import Controller
+
+
+def response_from_record(record: Mapping[str, Any]) -> LoopResponse:
+    """The drone's measured response as a ``response`` record tells it to the pilot."""
+    trim = record.get("trim_rad")
+    return LoopResponse(
+        float(record["latency_s"]),
+        float(record["time_constant_s"]),
+        float(record["tilt_gain_rad"]),
+        (float(trim[0]), float(trim[1])) if trim is not None else None,
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +85,6 @@ def replay_flight(
     """
     from ardrone_autoland.config import config_from_dict
     from ardrone_autoland.control import pilot as pilot_mod
-    from ardrone_autoland.control.types import LoopResponse
     from ardrone_autoland.estimation import NavReading
     from ardrone_autoland.mission import pilot_config_from
     from ardrone_autoland.vision import MarkerObservation
@@ -123,14 +135,7 @@ def replay_flight(
                     pilot, observation, float(record["capture_s"]), pilot_config
                 )
             elif kind == "response":
-                trim = record.get("trim_rad")
-                response = LoopResponse(
-                    float(record["latency_s"]),
-                    float(record["time_constant_s"]),
-                    float(record["tilt_gain_rad"]),
-                    (float(trim[0]), float(trim[1])) if trim is not None else None,
-                )
-                pilot = pilot_mod.observe_response(pilot, response)
+                pilot = pilot_mod.observe_response(pilot, response_from_record(record))
             elif kind == "tick":
                 ticks += 1
                 command, pilot = tick(pilot, t_s, pilot_config)

@@ -18,8 +18,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ardrone_autoland.control import phases
-from ardrone_autoland.control.types import Observation
+from ardrone_autoland.control.types import LoopResponse, Observation
 from ardrone_autoland.estimation import Estimate
+from ardrone_autoland.recorder.replay import response_from_record
 
 if TYPE_CHECKING:
     from ardrone_autoland.config import LandingConfig
@@ -51,17 +52,21 @@ def estimate_from_record(data: Record) -> Estimate:
 
 
 def wait_reason(
-    controller: Record | None, estimate: Estimate | None, config: phases.ControllerConfig
+    controller: Record | None,
+    estimate: Estimate | None,
+    config: phases.ControllerConfig,
+    response: LoopResponse | None = None,
 ) -> str | None:
     """Why the landing is not going down right now, in words, or None when it is.
 
     Computed with the controller's own tests (``control.phases``) on the recorded
-    estimate, so the words cannot drift from what the controller does.
+    estimate and the latest measured ``response`` (the gate's tolerance depends on its
+    delay), so the words cannot drift from what the controller does.
     """
     if controller is None or estimate is None:
         return None
     phase = str(controller.get("phase"))
-    obs = Observation(time_s=estimate.time_s, estimate=estimate)
+    obs = Observation(time_s=estimate.time_s, estimate=estimate, response=response)
     x, y, z = estimate.position_m
     off_cm = math.hypot(x, y) * 100.0
     seen = phases.marker_seen(obs, config)
@@ -162,6 +167,7 @@ class ViewModel:
         self.t_s: float | None = None
         self.phase = "preflight"
         self.tick: Record | None = None
+        self.response: LoopResponse | None = None  # the latest measured, as the pilot has it
         self.estimate: Estimate | None = None
         self.navdata: Record | None = None
         self.detection_times: deque[float] = deque(maxlen=30)
@@ -211,6 +217,8 @@ class ViewModel:
                 self.marker_id = int(obs["marker_id"])
                 x, y, z = (float(v) for v in obs["camera_position_m"])
                 self.series["vision"].append((round(self.rel(capture), 4), _r(x), _r(y), _r(z)))  # type: ignore[arg-type]
+        elif kind == "response":
+            self.response = response_from_record(fields)  # the gate's tolerance follows it
         elif kind == "phase":
             self.phase = str(fields.get("phase"))
         elif kind == "event":
@@ -239,7 +247,10 @@ class ViewModel:
             "t_rel_s": None if self.t_s is None else _r(self.rel(self.t_s), 3),
             "phase": self.phase,
             "wait": wait_reason(
-                (self.tick or {}).get("controller") if self.tick else None, est, ctl
+                (self.tick or {}).get("controller") if self.tick else None,
+                est,
+                ctl,
+                self.response,
             ),
             "outcome": self.outcome,
             "marker_id": self.marker_id,
