@@ -82,6 +82,7 @@ class TraceSample:
     est_yaw_rad: float
     phase: str
     command: Command
+    committed: bool = False  # past the gate: the descent goes on to touchdown
 
 
 @dataclass(frozen=True, slots=True)
@@ -432,6 +433,7 @@ def _sample(
         est.yaw_rad,
         core.pilot.phase.value,
         command,
+        core.pilot.controller.committed,
     )
 
 
