@@ -84,6 +84,13 @@ class MissionConfig:
         "moved enough to tell; video_latency_s is the value until then\n"
         "(benchmarks/bench_latency.py, docs/tuning.md).",
     )
+    measure_camera_tilt: bool = setting(
+        True,
+        "Measure the error of the camera tilt the IMU gives (a flat trim on a floor that\n"
+        "was not level, a camera mounted a little tilted) against the marker's free pose,\n"
+        "and correct the tilt the detector fixes by it (estimation/tilt.py). Uncorrected,\n"
+        "every fix is off by the height times that error.",
+    )
     measure_command_latency: bool = setting(
         True,
         "Measure the drone's response to our own commands in flight: the delay from a\n"

@@ -1,6 +1,6 @@
 """What the ground station learns in flight, checked against the simulator's truth: the
-command latency (from its own commands and the attitude that follows) and the optical-flow
-bias (from the marker fixes)."""
+command latency (from its own commands and the attitude that follows), the optical-flow
+bias (from the marker fixes) and the camera tilt's error (from the marker's free pose)."""
 
 from __future__ import annotations
 
@@ -75,3 +75,33 @@ def test_measures_the_trim_error_in_flight() -> None:
     assert "trim_measured" in result.events
     blind = _fly(scenario, 6, measure_command_latency=False)
     assert "trim_measured" not in blind.events
+
+
+@pytest.mark.slow
+def test_measures_the_camera_tilt_error_and_lands_closer_for_it() -> None:
+    # The IMU's zero 20 mrad off in theta and -10 in phi (a flat trim on a sloping floor):
+    # uncorrected, every fix is off by the height times that.
+    sensors = SensorParams(attitude_offset_rad=(0.02, -0.01))
+    scenario = Scenario(video_latency_s=0.1, sensors=sensors)
+    errors = {}
+    for learn in (True, False):
+        results = [
+            run_trial(
+                *trial_setup(
+                    BenchSpec(base=scenario, landing={"mission": {"measure_camera_tilt": learn}}),
+                    5,
+                    i,
+                )
+            )
+            for i in range(3)
+        ]
+        assert all(r.success for r in results), [r.summary() for r in results]
+        errors[learn] = sum(r.final_error_m for r in results) / len(results)
+        for r in results:
+            assert r.true_camera_tilt_offset_rad == pytest.approx((-0.01, -0.02))
+            if learn:
+                assert r.camera_tilt_offset_rad == pytest.approx((-0.01, -0.02), abs=0.002)
+                assert "camera_tilt_measured" in r.events
+            else:
+                assert r.camera_tilt_offset_rad is None
+    assert errors[True] < 0.75 * errors[False]

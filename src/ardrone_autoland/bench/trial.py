@@ -121,6 +121,10 @@ class TrialResult:
     # used the main marker (None: none did).
     ring_only_fixes: int = 0
     main_marker_lowest_m: float | None = None
+    # The camera tilt error the core measured at the end (None: not yet), and the one the
+    # simulated IMU's zero error gives (None: none), both as (roll, pitch) to add.
+    camera_tilt_offset_rad: tuple[float, float] | None = None
+    true_camera_tilt_offset_rad: tuple[float, float] | None = None
 
     def summary(self) -> dict[str, Any]:
         return {
@@ -144,6 +148,8 @@ class TrialResult:
             "command_latency_s": self.command_latency_s,
             "flow_bias_m_s": self.flow_bias_m_s,
             "true_flow_bias_m_s": self.true_flow_bias_m_s,
+            "camera_tilt_offset_rad": self.camera_tilt_offset_rad,
+            "true_camera_tilt_offset_rad": self.true_camera_tilt_offset_rad,
         }
 
 
@@ -350,6 +356,7 @@ def run_trial(scenario: Scenario, config: TrialConfig | None = None) -> TrialRes
         phases=tuple(stats.phases),
         events=tuple(events),
         true_flow_bias_m_s=_true_flow_bias(sensor_state, scenario.sensors),
+        true_camera_tilt_offset_rad=_true_tilt_offset(sensor_state, scenario.sensors),
         ring_only_fixes=worker.ring_only_fixes,
         main_marker_lowest_m=worker.main_marker_lowest_m,
     )
@@ -360,6 +367,20 @@ def _true_flow_bias(
 ) -> tuple[float, float]:
     (bf, br), (of, orr) = state.flow_bias_m_s, params.flow_bias_offset_m_s
     return bf + of, br + orr
+
+
+def _true_tilt_offset(
+    state: sensors.SensorState, params: sensors.SensorParams
+) -> tuple[float, float] | None:
+    """The camera (roll, pitch) that corrects the IMU's zero error: the camera tilt is
+    (-phi, theta) (geometry.camera_tilt_from_navdata), the reported angles are the true
+    ones plus the offset."""
+    theta, phi = params.attitude_offset_rad
+    if state.attitude_offset_rad is not None:
+        theta, phi = theta + state.attitude_offset_rad[0], phi + state.attitude_offset_rad[1]
+    if theta == 0.0 and phi == 0.0:
+        return None
+    return phi, -theta
 
 
 def _carry_out(core: GroundStation, client: ClientCommands, now_s: float) -> None:
@@ -487,6 +508,7 @@ def _result(
             None if core.response_estimate is None else core.response_estimate.latency_s
         ),
         flow_bias_m_s=None if pilot is None else pilot.estimator.flow_bias_m_s,
+        camera_tilt_offset_rad=core.tilt_offset_rad,
         **extra,
     )
 

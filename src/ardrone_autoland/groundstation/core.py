@@ -37,6 +37,7 @@ from ardrone_autoland.control.types import LoopResponse
 from ardrone_autoland.estimation import Estimate, EstimatorParams, NavReading, estimate_at
 from ardrone_autoland.estimation import latency as lat
 from ardrone_autoland.estimation import response as resp
+from ardrone_autoland.estimation import tilt as tilt_mod
 from ardrone_autoland.estimation import trim as trim_mod
 from ardrone_autoland.estimation.fusion import world_velocity
 from ardrone_autoland.geometry import world_to_heading
@@ -77,6 +78,7 @@ _NAV_HISTORY = 64  # readings kept for the attitude at capture time (4 s of demo
 LATENCY_FIT_PERIOD_S = 0.5  # how often the video latency is fitted again
 LATENCY_GAIN = 0.5  # the fraction of the fitted change applied each time
 RESPONSE_FIT_PERIOD_S = 1.0  # how often the drone's response to commands is fitted again
+TILT_EVENT_RAD = 0.002  # the tilt offset is logged again when it moved this far
 
 
 class _Stage(Enum):
@@ -259,6 +261,11 @@ class GroundStation:
         self.trim_estimate: trim_mod.TrimEstimate | None = None
         self._trim_velocities: tuple[tuple[float, float, float], ...] = ()
         self._trim_params = trim_mod.TrimParams()
+        # The camera tilt's error (IMU zero, camera mounting), measured against the marker
+        # and added to the tilt the detector is given (estimation/tilt.py).
+        self.tilt_offset_rad: tuple[float, float] | None = None
+        self._tilt_samples = tilt_mod.TiltSamples()
+        self._tilt_params = tilt_mod.TiltParams()
 
     # -- outputs --------------------------------------------------------------------------
 
@@ -495,11 +502,16 @@ class GroundStation:
             return None
         if self._stage is not _Stage.FLYING:
             return None
+        attitude = attitude_at(self.nav_history, capture_s)
+        offset = self.tilt_offset_rad or (0.0, 0.0)
+        if attitude is not None:
+            attitude = (attitude[0] + offset[0], attitude[1] + offset[1])
         return DetectionRequest(
             frame,
             capture_s,
-            attitude_at(self.nav_history, capture_s),
+            attitude,
             reference_s=capture_s + self.video_latency_s,
+            tilt_offset_rad=offset,
         )
 
     def _video_flows(self) -> bool:
@@ -543,6 +555,9 @@ class GroundStation:
                 self._latency_samples = lat.add_fix(
                     self._latency_samples, request.reference_s, x, y, self._latency_params
                 )
+            residual = getattr(observation, "tilt_residual_rad", None)
+            if self.config.mission.measure_camera_tilt and residual is not None:
+                self._measure_tilt(residual, request.tilt_offset_rad, now_s)
         self._record(
             "detection",
             now_s,
@@ -732,6 +747,27 @@ class GroundStation:
                 assumed_s=self.config.mission.video_latency_s,
                 contrast=round(estimate.contrast, 2),
                 pairs=estimate.pairs,
+            )
+
+    def _measure_tilt(
+        self, residual_rad: tuple[float, float], applied_rad: tuple[float, float], now_s: float
+    ) -> None:
+        params = self._tilt_params
+        self._tilt_samples = tilt_mod.add_residual(
+            self._tilt_samples, residual_rad, applied_rad, params
+        )
+        previous = self.tilt_offset_rad
+        self.tilt_offset_rad = tilt_mod.tilt_offset(self._tilt_samples, params)
+        if self.tilt_offset_rad is None:
+            return
+        if previous is None or math.dist(previous, self.tilt_offset_rad) >= TILT_EVENT_RAD:
+            roll, pitch = self.tilt_offset_rad
+            self._event(
+                "camera_tilt_measured",
+                now_s,
+                roll_rad=round(roll, 4),
+                pitch_rad=round(pitch, 4),
+                fixes=len(self._tilt_samples.residuals_rad),
             )
 
     def _fit_response(self, now_s: float) -> None:

@@ -92,6 +92,8 @@ class DetectionRequest:
     reference_s: float = 0.0
     """The frame's receive time corrected by its PaVE timestamp (``capture_s`` plus the
     base latency assumed): what the latency fit works with."""
+    tilt_offset_rad: tuple[float, float] = (0.0, 0.0)
+    """The measured camera tilt error already added to ``attitude_rad``."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -228,6 +228,10 @@ class MarkerObservation:
     alternative_yaw_rad: float = math.nan
     alternative_reprojection_error_px: float = math.nan
     alternative_r_world_cam: FloatArray | None = None
+    # With the attitude fixed: the free 6-DoF pose's (roll, pitch), refined from the fixed
+    # one, less the attitude fixed; what the image says the given attitude is off by
+    # (noisy frame to frame; estimation/tilt.py takes its median). None: not measured.
+    tilt_residual_rad: tuple[float, float] | None = None
 
     @property
     def height_m(self) -> float:
@@ -677,6 +681,7 @@ class MarkerDetector:
                 (marker_id,),
                 position_error_m=bound,
                 choice=choice,
+                tilt_residual_rad=self._tilt_residual(obj, corners, camera, pose, attitude_rad),
             )
             if obs is not None:
                 out.append(obs)
@@ -717,6 +722,7 @@ class MarkerDetector:
         size_px: float | None = None,
         position_error_m: float = math.nan,
         choice: PoseChoice | None = None,
+        tilt_residual_rad: tuple[float, float] | None = None,
     ) -> MarkerObservation | None:
         err = pose.reprojection_error_px
         if not math.isfinite(err) or err > self.reject_reprojection_error_px:
@@ -767,6 +773,7 @@ class MarkerDetector:
             marker_ids=ids,
             attitude_fixed=attitude_rad is not None and self.method != "epnp",
             position_error_m=float(position_error_m),
+            tilt_residual_rad=tilt_residual_rad,
         )
         if alt is None:
             return obs
@@ -884,6 +891,7 @@ class MarkerDetector:
             size_px,
             position_error_m=bound,
             choice=choice,
+            tilt_residual_rad=self._tilt_residual(obj_all, img_all, camera, pose, attitude_rad),
         )
 
     def _pad_keep(self, ids: Sequence[int], sizes: Sequence[float]) -> list[bool]:
@@ -901,6 +909,26 @@ class MarkerDetector:
         # least 1.5 x min_size_px, or the largest one if none is that big.
         big_enough = 1.5 * self.min_size_px
         return [sz >= big_enough or sz == max(sizes) for sz in sizes]
+
+    def _tilt_residual(
+        self,
+        obj: FloatArray,
+        img: FloatArray,
+        camera: CameraModel,
+        pose: CameraPose,
+        attitude_rad: tuple[float, float] | None,
+    ) -> tuple[float, float] | None:
+        """The free pose's (roll, pitch) less the fixed attitude (None: none was fixed).
+
+        Refined from the fixed pose, the free pose is the local minimum next to it, so the
+        planar ambiguity's far solution is not in play."""
+        if attitude_rad is None or self.method == "epnp":
+            return None
+        _, roll, pitch = refine_pose(obj, img, camera, pose).angles_rad
+        return (
+            math.remainder(roll - attitude_rad[0], math.tau),
+            math.remainder(pitch - attitude_rad[1], math.tau),
+        )
 
     def _position_error_m(
         self,
