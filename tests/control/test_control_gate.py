@@ -13,6 +13,7 @@ from ardrone_autoland.control.types import LoopResponse
 from ardrone_autoland.estimation import Estimate
 
 CFG = ControllerConfig()
+NO_CLIMB = replace(CFG, climb_back=False)
 
 
 def obs(
@@ -74,7 +75,10 @@ def test_committed_descent_goes_through_the_blind_band_without_pausing() -> None
     # drift; committed, the descent goes on.
     cmd, _ = step(s, obs(5.5, (0.06, 0.0, 0.35), fix_s=4.9), CFG)
     assert cmd.gaz <= -CFG.blind_descent_gaz
+    # Uncommitted there it climbs back to the gate (climb_back), or else holds the height.
     cmd, _ = step(descending(), obs(5.5, (0.06, 0.0, 0.35), fix_s=4.9), CFG)
+    assert cmd.gaz > 0.0
+    cmd, _ = step(descending(), obs(5.5, (0.06, 0.0, 0.35), fix_s=4.9), NO_CLIMB)
     assert cmd.gaz == 0.0
 
 
@@ -175,11 +179,12 @@ def test_a_blind_wait_is_bounded_then_it_lands() -> None:
     # ...and touches down below the touchdown height.
     _, s4 = step(s3, obs(late + 0.1, (0.06, 0.0, 0.19)), CFG)
     assert s4.phase is Phase.TOUCHDOWN
-    # Uncommitted, pushed off the centre in the blind band: the pause is bounded too.
+    # Uncommitted, pushed off the centre in the blind band (not climbing back to the
+    # gate): the pause is bounded too.
     u = descending(gate_since_s=5.0)
-    cmd, _ = step(u, obs(6.0, (0.07, 0.0, 0.3)), CFG)
+    cmd, _ = step(u, obs(6.0, (0.07, 0.0, 0.3)), NO_CLIMB)
     assert cmd.gaz == 0.0
-    cmd, _ = step(u, obs(late, (0.07, 0.0, 0.3)), CFG)
+    cmd, _ = step(u, obs(late, (0.07, 0.0, 0.3)), NO_CLIMB)
     assert cmd.gaz < 0.0
 
 
@@ -209,13 +214,12 @@ def test_off_the_centre_below_the_marker_band_it_climbs_back_to_the_gate() -> No
     # Uncommitted at 0.33 m (under the blind altitude), the estimate 6 cm off: with
     # climb_back it climbs towards the gate altitude; without, it holds the height.
     o = obs(5.0, (0.06, 0.0, 0.33), fix_s=4.0)
-    back = replace(CFG, climb_back=True)
-    cmd, s = step(descending(), o, back)
+    cmd, s = step(descending(), o, CFG)
     assert s.phase is Phase.DESCEND and cmd.gaz > 0.0
-    cmd, _ = step(descending(), o, CFG)
+    cmd, _ = step(descending(), o, NO_CLIMB)
     assert cmd.gaz == 0.0
     # Committed, it does not: the gate cleared it to land.
-    cmd, _ = step(descending(committed_s=4.5), o, back)
+    cmd, _ = step(descending(committed_s=4.5), o, CFG)
     assert cmd.gaz <= 0.0
 
 
@@ -236,3 +240,43 @@ def test_the_gate_tightens_with_the_measured_delay() -> None:
     # Switched off, the tolerance is gate_tolerance_m whatever the delay.
     fixed = replace(CFG, gate_tolerance_per_lead=False)
     assert gate_tolerance(slow_o, fixed) == 0.02 and gate_open(slow_o, fixed)
+
+
+def test_uncommitted_where_the_gate_cannot_open_it_climbs_back_to_it() -> None:
+    back, stay = CFG, NO_CLIMB
+    # Sunk past the gate to 0.35 m, 2 cm off (over the centre): the gate can never open
+    # down there. Climbing back, it goes up; without, it descends blind on the estimate.
+    blind = obs(5.0, (0.02, 0.0, 0.35), fix_s=4.0)
+    cmd, s = step(descending(gate_since_s=4.5), blind, back)
+    assert s.phase is Phase.DESCEND and cmd.gaz > 0.0 and not s.committed
+    cmd, _ = step(descending(gate_since_s=4.5), blind, stay)
+    assert cmd.gaz < 0.0
+    # In the band where the marker should be seen, but it is not (4 cm off at 0.45 m):
+    # up until it is; with a fresh fix it waits at the gate instead.
+    unseen = obs(5.0, (0.04, 0.0, 0.45), fix_s=4.0)
+    cmd, _ = step(descending(gate_since_s=4.5), unseen, back)
+    assert cmd.gaz > 0.0
+    cmd, _ = step(
+        descending(gate_since_s=4.5),
+        replace(unseen, estimate=replace(unseen.estimate, last_fix_s=4.98)),
+        back,
+    )
+    assert cmd.gaz == 0.0
+    # Committed, or once the gate's wait is over, it does not climb.
+    cmd, _ = step(descending(gate_since_s=4.5, committed_s=4.8), blind, back)
+    assert cmd.gaz <= 0.0
+    late = obs(4.5 + CFG.gate_max_wait_s + 0.1, (0.02, 0.0, 0.35), fix_s=4.0)
+    cmd, _ = step(descending(gate_since_s=4.5), late, back)
+    assert cmd.gaz <= 0.0
+
+
+def test_the_descent_stops_for_the_gate_earlier_with_the_climb_lag() -> None:
+    # 0.8 m up, sinking at 0.45 m/s, 270 ms of measured latency: the landing lead (0.47 s)
+    # says it would stop at 0.59 m, above the gate; with the climb rate's 0.45 s lag the
+    # stop ends at 0.48 m, so the stop starts now (3 cm off: the gate stays shut).
+    slow = LoopResponse(latency_s=0.27, time_constant_s=0.12, tilt_gain_rad=0.21)
+    o = replace(obs(5.0, (0.03, 0.0, 0.8), vel=(0.0, 0.0, -0.45), fix_s=4.95), response=slow)
+    cmd, s = step(descending(), o, replace(CFG, gate_climb_lag_s=0.45))
+    assert cmd.gaz == 0.0 and s.gate_since_s == 5.0
+    cmd, s = step(descending(), o, replace(CFG, gate_climb_lag_s=0.0))
+    assert cmd.gaz < 0.0 and s.gate_since_s is None

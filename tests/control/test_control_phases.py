@@ -128,9 +128,9 @@ def test_descend_goes_down_recenters_and_touches_down() -> None:
 
 
 def test_blind_end_of_descent() -> None:
-    # Below blind_altitude_m the marker no longer fits in the image: keep descending on
-    # the filter, do not search.
-    s = at(Phase.DESCEND, 4.0, last_seen_s=4.0, marker_ever_seen=True)
+    # Below blind_altitude_m the marker no longer fits in the image: committed at the
+    # gate, keep descending on the filter, do not search.
+    s = at(Phase.DESCEND, 4.0, last_seen_s=4.0, marker_ever_seen=True, committed_s=4.0)
     cmd, s2 = step(s, obs(4.0 + CFG.marker_lost_s + 1.0, pos=(0.01, 0.0, 0.3), fix_s=4.0), CFG)
     assert s2.phase is Phase.DESCEND and cmd.gaz < 0 and not cmd.hover
     _, s3 = step(s2, obs(7.5, pos=(0.01, 0.0, 0.15), fix_s=4.0), CFG)

@@ -122,9 +122,14 @@ class ControllerConfig:
     # little authority and only swings): cut now, aligned, wherever the landing point is.
     ground_cut_margin_m: float = 0.07
     gate_integral: bool = True  # the velocity integral runs while waiting at the gate
-    # Uncommitted below the blind altitude and off the centre (sunk past the gate, or
-    # recentred down low): climb back to the gate altitude instead of holding blind.
-    climb_back: bool = False
+    # Uncommitted below the gate altitude where the gate cannot open (sunk past it into
+    # the blind band, or the marker out of sight), before gate_max_wait_s: climb back
+    # towards the gate altitude, where a fix can open it, instead of landing blind.
+    climb_back: bool = True
+    # The descent stops for the gate where it will have sunk to after the measured
+    # command latency plus this, the climb rate's lag behind gaz (the envelope's
+    # 0.2-0.6 s; 0: the landing lead instead, which ignores that lag).
+    gate_climb_lag_s: float = 0.45
     gate_in_calm: bool = True  # False: the gate only once gusts pushed the descent off
     blind_descent_gaz: float = 0.6
     # Velocity loop turning a world velocity set-point into PCMD tilt:

@@ -268,7 +268,8 @@ def _command(
         # The integral runs only in wind mode (see _move).
         return _move((ux, uy), obs, config, gaz, 0.0, state)
     blind = phase is Phase.DESCEND and obs.estimate.position_m[2] < config.blind_altitude_m
-    if not marker_seen(obs, config) and not blind:
+    climb_back = phase is Phase.DESCEND and _climbs_back(state, obs, config)
+    if not marker_seen(obs, config) and not blind and not climb_back:
         return HOVER_COMMAND, state  # briefly unseen: let the drone's own loop hold still
     if phase is Phase.CENTER:
         ex, ey = horizontal_error(obs)
@@ -327,14 +328,13 @@ def _command(
     elif state.committed_s is not None:
         if z < config.blind_altitude_m and aligned:
             gaz = min(gaz, -config.blind_descent_gaz)  # through the blind band quickly
+    elif climb_back:
+        # Back up to the gate, where a fix can say where the drone really is.
+        gaz, ap = _altitude(state, obs, config.gate_altitude_m, config)
+        state = replace(state, altitude_pid=ap)
+        gaz = max(0.0, gaz)
     elif not over_centre(obs, config):
-        if config.climb_back and gate and z < config.blind_altitude_m and not late:
-            # Off the centre below the band where the marker is seen, not cleared to land:
-            # back up to the gate, where a fix can say where the drone really is.
-            gaz, ap = _altitude(state, obs, config.gate_altitude_m, config)
-            state = replace(state, altitude_pid=ap)
-            gaz = max(0.0, gaz)
-        elif not (late and z < config.blind_altitude_m):
+        if not (late and z < config.blind_altitude_m):
             gaz = 0.0  # pushed off the centre (a gust): hold the height until back over it
     elif gate and config.blind_altitude_m <= z and _sunk_to(obs, config) < config.gate_altitude_m:
         # The gate is reached where the drone will be once a stop acts: a slow drone
@@ -357,7 +357,27 @@ def _command(
 def _sunk_to(obs: Observation, config: ControllerConfig) -> float:
     """The altitude the drone will have sunk to when a command sent now acts."""
     vz = min(0.0, obs.estimate.velocity_m_s[2])
-    return obs.estimate.position_m[2] + vz * landing_lead_s(obs, config)
+    lead = landing_lead_s(obs, config)
+    if config.gate_climb_lag_s > 0.0:
+        latency = config.gate_lead_s - config.fall_time_s
+        if obs.response is not None:
+            latency = obs.response.latency_s
+        lead = max(lead, latency + config.gate_climb_lag_s)
+    return obs.estimate.position_m[2] + vz * lead
+
+
+def _climbs_back(state: ControllerState, obs: Observation, config: ControllerConfig) -> bool:
+    """Uncommitted below the gate where it cannot open (blind, or the marker out of
+    sight), and the gate's wait not over: the descent climbs back to the gate."""
+    z = obs.estimate.position_m[2]
+    if not (config.climb_back and gate_enabled(config, state)):
+        return False
+    if state.committed_s is not None or z >= config.gate_altitude_m:
+        return False
+    since = state.gate_since_s if state.gate_since_s is not None else state.phase_since_s
+    if since is not None and obs.time_s - since > config.gate_max_wait_s:
+        return False
+    return z < config.blind_altitude_m or not marker_seen(obs, config)
 
 
 def _finite_observation(obs: Observation) -> bool:
