@@ -33,6 +33,7 @@ from ardrone_autoland.vision.imageops import detected_ids, polygon_size_px, to_g
 from ardrone_autoland.vision.pose import (
     CameraPose,
     PoseChoice,
+    free_tilt_rad,
     marker_object_points,
     position_sigma_m,
     project_points,
@@ -924,7 +925,7 @@ class MarkerDetector:
         planar ambiguity's far solution is not in play."""
         if attitude_rad is None or self.method == "epnp":
             return None
-        _, roll, pitch = refine_pose(obj, img, camera, pose).angles_rad
+        roll, pitch = free_tilt_rad(obj, img, camera, pose)
         return (
             math.remainder(roll - attitude_rad[0], math.tau),
             math.remainder(pitch - attitude_rad[1], math.tau),

@@ -188,6 +188,36 @@ def refine_pose(
     return CameraPose(r, c, err)
 
 
+def free_tilt_rad(
+    object_points: FloatArray,
+    image_points: FloatArray,
+    camera: CameraModel,
+    pose: CameraPose,
+    *,
+    iterations: int = 3,
+) -> tuple[float, float]:
+    """The (roll, pitch) of the free 6-DoF pose that Levenberg-Marquardt reaches from
+    ``pose`` in a few steps (from a pose fixed to a nearly right attitude, three have
+    converged to a microradian: measured on rendered markers; a third of the time of a
+    full :func:`refine_pose`)."""
+    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+    rvec, tvec = rvec_tvec_from_pose(pose.r_world_cam, pose.position_m)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, iterations, 1e-10)
+    rvec_out, tvec_out = cv2.solvePnPRefineLM(
+        obj,
+        img,
+        camera.matrix,
+        camera.dist_coeffs,
+        rvec.reshape(3, 1),
+        tvec.reshape(3, 1),
+        criteria,
+    )
+    r, _ = pose_from_rvec_tvec(rvec_out, tvec_out)
+    _, roll, pitch = camera_angles_from_rotation(r)
+    return roll, pitch
+
+
 def solve_epnp(
     object_points: FloatArray, image_points: FloatArray, camera: CameraModel
 ) -> CameraPose | None:
