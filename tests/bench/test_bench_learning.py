@@ -78,30 +78,50 @@ def test_measures_the_trim_error_in_flight() -> None:
 
 
 @pytest.mark.slow
-def test_measures_the_camera_tilt_error_and_lands_closer_for_it() -> None:
-    # The IMU's zero 20 mrad off in theta and -10 in phi (a flat trim on a sloping floor):
-    # uncorrected, every fix is off by the height times that.
-    sensors = SensorParams(attitude_offset_rad=(0.02, -0.01))
-    scenario = Scenario(video_latency_s=0.1, sensors=sensors)
+@pytest.mark.parametrize(
+    ("scenario", "offset_rad", "seed"),
+    [
+        # The IMU's zero 20 mrad off in theta and -10 in phi (a flat trim on a sloping
+        # floor): the camera tilt to add is (phi, -theta).
+        (
+            Scenario(video_latency_s=0.1, sensors=SensorParams(attitude_offset_rad=(0.02, -0.01))),
+            (-0.01, -0.02),
+            5,
+        ),
+        # The camera mounted 2 degrees off about both of its axes.
+        (
+            Scenario(video_latency_s=0.1, camera_misalignment_rad=(0.035, 0.035)),
+            (0.035, 0.035),
+            31337,
+        ),
+    ],
+    ids=["imu-zero", "camera-mount"],
+)
+def test_measures_the_camera_tilt_error_and_lands_closer_for_it(
+    scenario: Scenario, offset_rad: tuple[float, float], seed: int
+) -> None:
+    # Uncorrected, every fix is off by the height times the tilt error.
     errors = {}
     for learn in (True, False):
-        results = [
-            run_trial(
-                *trial_setup(
-                    BenchSpec(base=scenario, landing={"mission": {"measure_camera_tilt": learn}}),
-                    5,
-                    i,
-                )
-            )
-            for i in range(3)
-        ]
+        spec = BenchSpec(base=scenario, landing={"mission": {"measure_camera_tilt": learn}})
+        results = [run_trial(*trial_setup(spec, seed, i)) for i in range(3)]
         assert all(r.success for r in results), [r.summary() for r in results]
         errors[learn] = sum(r.final_error_m for r in results) / len(results)
         for r in results:
-            assert r.true_camera_tilt_offset_rad == pytest.approx((-0.01, -0.02))
             if learn:
-                assert r.camera_tilt_offset_rad == pytest.approx((-0.01, -0.02), abs=0.002)
+                assert r.camera_tilt_offset_rad == pytest.approx(offset_rad, abs=0.002)
                 assert "camera_tilt_measured" in r.events
             else:
                 assert r.camera_tilt_offset_rad is None
     assert errors[True] < 0.75 * errors[False]
+
+
+def test_the_bench_reports_the_imu_zero_error_as_a_camera_tilt() -> None:
+    from ardrone_autoland.bench.trial import _true_tilt_offset
+    from ardrone_autoland.sim.sensors import SensorState
+
+    assert _true_tilt_offset(SensorState(), SensorParams()) is None
+    params = SensorParams(attitude_offset_rad=(0.02, -0.01))
+    assert _true_tilt_offset(SensorState(), params) == pytest.approx((-0.01, -0.02))
+    drawn = SensorState(attitude_offset_rad=(0.001, 0.002))
+    assert _true_tilt_offset(drawn, params) == pytest.approx((-0.008, -0.021))
