@@ -64,6 +64,23 @@ def test_no_wait_once_committed_or_below_the_gate() -> None:
     assert wait_reason(_descend(gate_since_s=None), _estimate(0.0, 0.0, 0.9), config) is None
 
 
+def test_the_climb_back_to_the_gate_is_named_as_the_controller_decides_it() -> None:
+    config = ControllerConfig()
+    # Sunk to 0.35 m uncommitted, 2 cm off: climbing back (below the marker band).
+    blind = _estimate(0.02, 0.0, 0.35)
+    reason = wait_reason(_descend(gate_since_s=9.0, phase_since_s=8.0), blind, config)
+    assert reason == "gate: climbing back to 0.55 m (below the marker band)"
+    # In the band with a stale fix: climbing back too (the marker not seen).
+    stale = replace(_estimate(0.04, 0.0, 0.45), last_fix_s=9.0)
+    reason = wait_reason(_descend(gate_since_s=9.0, phase_since_s=8.0), stale, config)
+    assert reason == "gate: climbing back to 0.55 m (marker not seen)"
+    # After the gate's wait, or with climb_back off, it does not.
+    late = _descend(gate_since_s=10.0 - config.gate_max_wait_s - 0.1, phase_since_s=1.0)
+    assert not str(wait_reason(late, blind, config)).startswith("gate: climbing")
+    off = replace(config, climb_back=False)
+    assert not str(wait_reason(_descend(gate_since_s=9.0), blind, off)).startswith("gate: climb")
+
+
 def test_other_phases_say_what_they_wait_for() -> None:
     config = ControllerConfig()
     est = _estimate(0.07, 0.0, 1.0)

@@ -370,6 +370,21 @@ def gate_enabled(config: ControllerConfig, state: ControllerState) -> bool:
     return wanted and config.gate_altitude_m > config.blind_altitude_m
 
 
+def climbs_back(state: ControllerState, obs: Observation, config: ControllerConfig) -> bool:
+    """Uncommitted below the gate where it cannot open (blind, or the marker out of
+    sight), and the gate's wait not over: the descent climbs back to the gate
+    (``climb_back``)."""
+    z = obs.estimate.position_m[2]
+    if not (config.climb_back and gate_enabled(config, state)):
+        return False
+    if state.committed_s is not None or z >= config.gate_altitude_m:
+        return False
+    since = state.gate_since_s if state.gate_since_s is not None else state.phase_since_s
+    if since is not None and obs.time_s - since > config.gate_max_wait_s:
+        return False
+    return z < config.blind_altitude_m or not marker_seen(obs, config)
+
+
 def bottom_wait_over(state: ControllerState, obs: Observation, config: ControllerConfig) -> bool:
     """Waited ``touchdown_max_wait_s`` since the gate (committed, or reached) for a good
     landing point: from then on a blind descent no longer waits (it lands)."""

@@ -13,6 +13,7 @@ from ardrone_autoland.control.phases import (
     ControllerConfig,
     ControllerState,
     bottom_wait_over,
+    climbs_back,
     gate_enabled,
     gate_open,
     horizontal_error,
@@ -268,7 +269,7 @@ def _command(
         # The integral runs only in wind mode (see _move).
         return _move((ux, uy), obs, config, gaz, 0.0, state)
     blind = phase is Phase.DESCEND and obs.estimate.position_m[2] < config.blind_altitude_m
-    climb_back = phase is Phase.DESCEND and _climbs_back(state, obs, config)
+    climb_back = phase is Phase.DESCEND and climbs_back(state, obs, config)
     if not marker_seen(obs, config) and not blind and not climb_back:
         return HOVER_COMMAND, state  # briefly unseen: let the drone's own loop hold still
     if phase is Phase.CENTER:
@@ -364,20 +365,6 @@ def _sunk_to(obs: Observation, config: ControllerConfig) -> float:
             latency = obs.response.latency_s
         lead = max(lead, latency + config.gate_climb_lag_s)
     return obs.estimate.position_m[2] + vz * lead
-
-
-def _climbs_back(state: ControllerState, obs: Observation, config: ControllerConfig) -> bool:
-    """Uncommitted below the gate where it cannot open (blind, or the marker out of
-    sight), and the gate's wait not over: the descent climbs back to the gate."""
-    z = obs.estimate.position_m[2]
-    if not (config.climb_back and gate_enabled(config, state)):
-        return False
-    if state.committed_s is not None or z >= config.gate_altitude_m:
-        return False
-    since = state.gate_since_s if state.gate_since_s is not None else state.phase_since_s
-    if since is not None and obs.time_s - since > config.gate_max_wait_s:
-        return False
-    return z < config.blind_altitude_m or not marker_seen(obs, config)
 
 
 def _finite_observation(obs: Observation) -> bool:

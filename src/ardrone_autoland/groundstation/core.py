@@ -266,6 +266,7 @@ class GroundStation:
         self.tilt_offset_rad: tuple[float, float] | None = None
         self._tilt_samples = tilt_mod.TiltSamples()
         self._tilt_params = tilt_mod.TiltParams()
+        self._tilt_logged_rad: tuple[float, float] | None = None
 
     # -- outputs --------------------------------------------------------------------------
 
@@ -756,11 +757,12 @@ class GroundStation:
         self._tilt_samples = tilt_mod.add_residual(
             self._tilt_samples, residual_rad, applied_rad, params
         )
-        previous = self.tilt_offset_rad
         self.tilt_offset_rad = tilt_mod.tilt_offset(self._tilt_samples, params)
         if self.tilt_offset_rad is None:
             return
-        if previous is None or math.dist(previous, self.tilt_offset_rad) >= TILT_EVENT_RAD:
+        logged = self._tilt_logged_rad
+        if logged is None or math.dist(logged, self.tilt_offset_rad) >= TILT_EVENT_RAD:
+            self._tilt_logged_rad = self.tilt_offset_rad
             roll, pitch = self.tilt_offset_rad
             self._event(
                 "camera_tilt_measured",

@@ -90,6 +90,7 @@ def wait_reason(
     if phase != "DESCEND":
         return None
     state = phases.ControllerState(
+        phase_since_s=controller.get("phase_since_s"),
         gusty=bool(controller.get("gusty")),
         gate_since_s=controller.get("gate_since_s"),
         committed_s=controller.get("committed_s"),
@@ -97,6 +98,9 @@ def wait_reason(
     gate = phases.gate_enabled(config, state)
     if state.committed_s is not None:
         return None  # committed: going down through the blind band
+    if phases.climbs_back(state, obs, config):
+        why = "marker not seen" if z >= config.blind_altitude_m else "below the marker band"
+        return f"gate: climbing back to {config.gate_altitude_m:.2f} m ({why})"
     if not phases.over_centre(obs, config):
         return f"descend: holding height, pushed {off_cm:.1f} cm off the centre"
     at_gate = config.blind_altitude_m <= z < config.gate_altitude_m
