@@ -198,7 +198,7 @@ def free_tilt_rad(
 ) -> tuple[float, float]:
     """The (roll, pitch) of the free 6-DoF pose that Levenberg-Marquardt reaches from
     ``pose`` in a few steps (from a pose fixed to a nearly right attitude, three have
-    converged to a microradian: measured on rendered markers; a third of the time of a
+    converged to a microradian: measured on rendered markers; half the time of a
     full :func:`refine_pose`)."""
     obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
     img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
