@@ -171,17 +171,31 @@ def _solve_generic(
     return poses
 
 
+def _refine_lm(
+    object_points: FloatArray,
+    image_points: FloatArray,
+    camera: CameraModel,
+    pose: CameraPose,
+    criteria: tuple[int, int, float] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """``solvePnPRefineLM`` from ``pose`` (OpenCV's criteria when None): (r_world_cam,
+    camera centre)."""
+    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
+    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
+    rvec, tvec = rvec_tvec_from_pose(pose.r_world_cam, pose.position_m)
+    args = (obj, img, camera.matrix, camera.dist_coeffs, rvec.reshape(3, 1), tvec.reshape(3, 1))
+    if criteria is None:
+        rvec_out, tvec_out = cv2.solvePnPRefineLM(*args)
+    else:
+        rvec_out, tvec_out = cv2.solvePnPRefineLM(*args, criteria)
+    return pose_from_rvec_tvec(rvec_out, tvec_out)
+
+
 def refine_pose(
     object_points: FloatArray, image_points: FloatArray, camera: CameraModel, pose: CameraPose
 ) -> CameraPose:
     """Levenberg-Marquardt refinement of a full 6-DoF pose on all points."""
-    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
-    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
-    rvec, tvec = rvec_tvec_from_pose(pose.r_world_cam, pose.position_m)
-    rvec_out, tvec_out = cv2.solvePnPRefineLM(
-        obj, img, camera.matrix, camera.dist_coeffs, rvec.reshape(3, 1), tvec.reshape(3, 1)
-    )
-    r, c = pose_from_rvec_tvec(rvec_out, tvec_out)
+    r, c = _refine_lm(object_points, image_points, camera, pose)
     if not _valid(r, c):
         return pose
     err = reprojection_error_px(object_points, image_points, camera, r, c)
@@ -199,21 +213,9 @@ def free_tilt_rad(
     """The (roll, pitch) of the free 6-DoF pose that Levenberg-Marquardt reaches from
     ``pose`` in a few steps (from a pose fixed to a nearly right attitude, three have
     converged to a microradian: measured on rendered markers; half the time of a
-    full :func:`refine_pose`)."""
-    obj = np.asarray(object_points, dtype=np.float64).reshape(-1, 1, 3)
-    img = np.asarray(image_points, dtype=np.float64).reshape(-1, 1, 2)
-    rvec, tvec = rvec_tvec_from_pose(pose.r_world_cam, pose.position_m)
+    full :func:`refine_pose`, which also computes the reprojection error)."""
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, iterations, 1e-10)
-    rvec_out, tvec_out = cv2.solvePnPRefineLM(
-        obj,
-        img,
-        camera.matrix,
-        camera.dist_coeffs,
-        rvec.reshape(3, 1),
-        tvec.reshape(3, 1),
-        criteria,
-    )
-    r, _ = pose_from_rvec_tvec(rvec_out, tvec_out)
+    r, _ = _refine_lm(object_points, image_points, camera, pose, criteria)
     _, roll, pitch = camera_angles_from_rotation(r)
     return roll, pitch
 
